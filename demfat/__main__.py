@@ -1,0 +1,5 @@
+"""`python -m demfat` runs the command-line interface."""
+
+from demfat.cli import main
+
+main()

@@ -1,0 +1,305 @@
+"""Case files: TOML read into frozen dataclasses (SI units), checked before any computing.
+
+A case file has ``schema_version = 1`` and the tables [case], [specimen], [packing],
+[material], [paris], [loading], [fatigue], [solver] and [output]. Every key is declared once,
+below, with its type, unit, default and admissible range; that declaration drives the parsing,
+the error messages, the defaults written back into results, and the reference in the README.
+Every problem is reported as one ``CaseError`` line naming the file and the key.
+"""
+
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomli_w
+
+from demfat.errors import InputError
+
+SCHEMA_VERSION = 1
+REQUIRED = dataclasses.MISSING
+
+
+class CaseError(InputError):
+    """A case file that cannot be run, with the file and the key it concerns."""
+
+
+def param(doc, units="", default=REQUIRED, kind=float, gt=None, ge=None, lt=None, le=None,
+          choices=None):
+    """A case key: its documentation, unit, default (REQUIRED if none) and admissible range."""
+    meta = dict(doc=doc, units=units, kind=kind, gt=gt, ge=ge, lt=lt, le=le, choices=choices)
+    if default is REQUIRED:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CaseInfo:
+    name: str = param("case name; the default result is outputs/<name>.h5", kind=str)
+    description: str = param("free text", default="", kind=str)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpecimenSpec:
+    kind: str = param("specimen type", kind=str, choices=("plate",))
+    width: float = param("plate width 2b", "m", gt=0)
+    height: float = param("plate height h", "m", gt=0)
+    thickness: float = param("out-of-plane thickness w", "m", gt=0)
+    crack_length: float = param("initial crack length a0 of each edge crack", "m", ge=0)
+    crack_edges: str = param("edges with an initial crack", default="double", kind=str,
+                             choices=("double",))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PackingSpec:
+    kind: str = param("particle arrangement", default="square", kind=str, choices=("square",))
+    diameter: float = param("particle diameter d", "m", gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MaterialSpec:
+    E: float = param("Young's modulus E", "Pa", gt=0)
+    kn: float | None = param("intact normal contact stiffness k_n0 (default E * thickness)",
+                             "N/m", default=None, gt=0)
+    ks: float | None = param("intact shear contact stiffness k_s0 (default E * thickness)",
+                             "N/m", default=None, gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParisSpec:
+    C: float = param("Paris coefficient C of da/dN = C (sqrt(G E) / K_ref)^M (Eq. 16)",
+                     "m/cycle", gt=0)
+    M: float = param("Paris exponent M", "", gt=0)
+    K_ref: float = param("reference stress intensity K_ref", "Pa m^0.5", default=1.0, gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoadingSpec:
+    sigma: float = param("maximum stress of the 0 -> sigma cycle", "Pa", gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FatigueSpec:
+    scheme: str = param("integration scheme of Sec. 3.2", default="paper", kind=str,
+                        choices=("paper",))
+    D1: float = param("damage imposed to start each tip contact (Sec. 3.2)", default=1e-4,
+                      gt=0, lt=1)
+    dD_max: float = param("step control: largest damage increment of a tip per step",
+                          default=1e-3, gt=0, le=1)
+    a_rel_max: float = param("stop when a/b reaches this", default=0.8, gt=0, lt=1)
+    N_max: float = param("stop when N reaches this", "cycles", default=math.inf, gt=0)
+    max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SolverSpec:
+    kind: str = param("quasi-static solver", default="implicit", kind=str,
+                      choices=("implicit",))
+
+
+@dataclass(frozen=True, kw_only=True)
+class OutputSpec:
+    path: str = param("result file (relative paths from the working directory); default "
+                      "outputs/<case name>.h5", default="", kind=str)
+
+
+SECTIONS = {
+    "case": CaseInfo, "specimen": SpecimenSpec, "packing": PackingSpec,
+    "material": MaterialSpec, "paris": ParisSpec, "loading": LoadingSpec,
+    "fatigue": FatigueSpec, "solver": SolverSpec, "output": OutputSpec,
+}
+OPTIONAL_SECTIONS = {"fatigue", "solver", "output"}
+
+
+@dataclass(frozen=True)
+class Case:
+    """A checked case, every quantity in SI units."""
+
+    case: CaseInfo
+    specimen: SpecimenSpec
+    packing: PackingSpec
+    material: MaterialSpec
+    paris: ParisSpec
+    loading: LoadingSpec
+    fatigue: FatigueSpec
+    solver: SolverSpec
+    output: OutputSpec
+    source: str = ""  #: the file it was read from
+    text: str = ""  #: the TOML text as given
+
+    @property
+    def kn(self) -> float:
+        return self.material.kn if self.material.kn is not None else (
+            self.material.E * self.specimen.thickness)
+
+    @property
+    def ks(self) -> float:
+        return self.material.ks if self.material.ks is not None else (
+            self.material.E * self.specimen.thickness)
+
+    @property
+    def output_path(self) -> Path:
+        return Path(self.output.path or f"outputs/{self.case.name}.h5")
+
+    def resolved(self) -> dict:
+        """The case with every default filled in, as a TOML-ready dict."""
+        out = {"schema_version": SCHEMA_VERSION}
+        for name in SECTIONS:
+            section = {}
+            for f in dataclasses.fields(getattr(self, name)):
+                value = getattr(getattr(self, name), f.name)
+                if name == "material" and value is None:
+                    value = self.kn if f.name == "kn" else self.ks
+                if name == "output" and f.name == "path" and not value:
+                    value = str(self.output_path)
+                section[f.name] = value
+            out[name] = section
+        return out
+
+    def resolved_toml(self) -> str:
+        return tomli_w.dumps(self.resolved())
+
+
+def _kind_name(kind):
+    return {float: "a number", int: "an integer", str: "a string"}[kind]
+
+
+def _check_value(where, f, value):
+    meta = f.metadata
+    kind = meta["kind"]
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if kind is float \
+        else (isinstance(value, int) and not isinstance(value, bool)) if kind is int \
+        else isinstance(value, str)
+    if not ok:
+        raise CaseError(f"{where}: expected {_kind_name(kind)}, got {value!r} "
+                        f"({type(value).__name__})")
+    if kind is float:
+        value = float(value)
+        if math.isnan(value):
+            raise CaseError(f"{where}: expected a number, got nan")
+    if meta["choices"] and value not in meta["choices"]:
+        options = ", ".join(repr(c) for c in meta["choices"])
+        raise CaseError(f"{where}: expected one of {options}, got {value!r}")
+    unit = f" {meta['units']}" if meta["units"] else ""
+    for bound, test, word in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
+                              ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<=")):
+        b = meta[bound]
+        if b is not None and not test(value, b):
+            raise CaseError(f"{where}: expected a value {word} {b:g}{unit}, got {value!r}")
+    return value
+
+
+def _suggest(key, valid):
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
+    if not close:
+        lower = {v.lower(): v for v in valid}
+        close = [lower[key.lower()]] if key.lower() in lower else []
+    return f"; did you mean '{close[0]}'?" if close else f"; valid keys: {', '.join(valid)}"
+
+
+def _section(source, name, cls, table):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if not isinstance(table, dict):
+        raise CaseError(f"{source}: [{name}] must be a table, got {table!r}")
+    for key in table:
+        if key not in fields:
+            raise CaseError(f"{source}: unknown key '{key}' in [{name}]{_suggest(key, list(fields))}")
+    values = {}
+    for key, f in fields.items():
+        where = f"{source}: [{name}] {key}"
+        if key not in table:
+            if f.default is REQUIRED:
+                unit = f" ({f.metadata['units']})" if f.metadata["units"] else ""
+                raise CaseError(f"{where}: missing; expected {_kind_name(f.metadata['kind'])}"
+                                f"{unit}: {f.metadata['doc']}")
+            continue
+        values[key] = _check_value(where, f, table[key])
+    return cls(**values)
+
+
+def _whole(source, key, value, d, what):
+    """Number of particles spanned by ``value``; CaseError naming the nearest valid value."""
+    n = value / d
+    k = round(n)
+    if abs(n - k) > 1e-6 * max(1.0, abs(n)) or (k == 0 and what != "crack"):
+        nearest = max(k, 1) * d
+        raise CaseError(f"{source}: {key} = {value:g} m is {n:.4g} particle diameters of "
+                        f"{d:g} m; it must be a whole number: nearest valid value {nearest:g} m")
+    return k
+
+
+def _check_geometry(source, case):
+    sp, d = case.specimen, case.packing.diameter
+    n_cols = _whole(source, "[specimen] width", sp.width, d, "width")
+    n_rows = _whole(source, "[specimen] height", sp.height, d, "height")
+    n0 = _whole(source, "[specimen] crack_length", sp.crack_length, d, "crack")
+    b = sp.width / 2
+    if n_rows < 2:
+        raise CaseError(f"{source}: [specimen] height = {sp.height:g} m holds {n_rows} particle "
+                        f"row(s); at least 2 are needed (height >= {2 * d:g} m)")
+    if not sp.crack_length < b or 2 * n0 >= n_cols:
+        raise CaseError(f"{source}: [specimen] crack_length = {sp.crack_length:g} m leaves no "
+                        f"intact ligament; expected a0 < b = {b:g} m with at least one intact "
+                        f"contact between the two cracks (a0 <= {(n_cols - 1) // 2 * d:g} m)")
+    if not case.fatigue.a_rel_max > sp.crack_length / b:
+        raise CaseError(f"{source}: [fatigue] a_rel_max = {case.fatigue.a_rel_max:g} must exceed "
+                        f"the initial a0/b = {sp.crack_length / b:.4g}")
+    if not re.fullmatch(r"[A-Za-z0-9_.+-]+", case.case.name):
+        raise CaseError(f"{source}: [case] name = {case.case.name!r}: expected letters, digits "
+                        "and _ . + - only (it names the result file)")
+
+
+def parse_case(text: str, source: str = "<case>") -> Case:
+    """Check a case given as TOML text; ``source`` names it in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{source}: TOML syntax error: {exc}") from None
+    version = data.get("schema_version")
+    if version is None:
+        raise CaseError(f"{source}: schema_version: missing; expected schema_version = "
+                        f"{SCHEMA_VERSION} at the top of the file")
+    if version != SCHEMA_VERSION or isinstance(version, bool):
+        raise CaseError(f"{source}: schema_version: expected {SCHEMA_VERSION}, got {version!r}")
+    valid = ["schema_version", *SECTIONS]
+    for key in data:
+        if key not in valid:
+            raise CaseError(f"{source}: unknown table or key '{key}'{_suggest(key, valid)}")
+    parts = {}
+    for name, cls in SECTIONS.items():
+        if name not in data and name not in OPTIONAL_SECTIONS:
+            raise CaseError(f"{source}: [{name}]: missing table")
+        parts[name] = _section(source, name, cls, data.get(name, {}))
+    case = Case(**parts, source=source, text=text)
+    _check_geometry(source, case)
+    return case
+
+
+def load_case(path) -> Case:
+    """Read and check a case file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"{path}: no such case file") from None
+    except IsADirectoryError:
+        raise CaseError(f"{path}: is a directory, expected a case file (.toml)") from None
+    except UnicodeDecodeError as exc:
+        raise CaseError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
+    except OSError as exc:
+        raise CaseError(f"{path}: cannot read the case file ({exc.strerror})") from None
+    return parse_case(text, str(path))
+
+
+def reference_rows():
+    """(table, key, type, unit, default, doc) of every key, for documentation."""
+    rows = []
+    for name, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            m = f.metadata
+            default = "required" if f.default is REQUIRED else repr(f.default)
+            rows.append((name, f.name, m["kind"].__name__, m["units"], default, m["doc"]))
+    return rows

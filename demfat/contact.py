@@ -1,0 +1,150 @@
+"""Bonded contact model, Eq. 1-7 of the paper (numba kernels on plain arrays).
+
+Particle i has degrees of freedom (u_x, u_y, theta) in m, m, rad. A contact p -> q with unit
+normal n, tangent t = (-n_y, n_x) and arms l_p, l_q (centre to contact point) has
+
+    delta_n = (u_q - u_p) . n
+    delta_s = (u_q - u_p) . t - (l_p theta_p + l_q theta_q)
+
+and carries F_n = (1 - D) k_n0 delta_n, F_s = (1 - D) k_s0 delta_s (Eq. 1-2, static part); it
+transmits no moment. The solvers use the scaled rotation phi_i = r_i theta_i (m) as the third
+degree of freedom so that every stiffness entry has units N/m.
+"""
+
+import math
+
+import numpy as np
+
+from demfat._jit import JIT, njit
+
+#: Viscous damping ratio of the paper's dashpots: c = 0.141 sqrt(k_n m) (Sec. 2.1).
+DAMPING_RATIO = 0.141
+
+
+@njit(**JIT)
+def damping_coefficient(kn, mass):
+    """Eq. 1 dashpot coefficient c_n = c_s = 0.141 sqrt(k_n m), N s/m (k_n in N/m, m in kg)."""
+    return DAMPING_RATIO * math.sqrt(kn * mass)
+
+
+@njit(**JIT)
+def contact_b_vectors(contacts, normals, arms, radii, ids):
+    """Rows of the contact kinematics (Eq. 1 delta_n, delta_s) in scaled dofs.
+
+    Returns (dofs, bn, bs), each (len(ids), 6): the global dofs 3p, 3p+1, 3p+2, 3q, 3q+1, 3q+2
+    and the coefficients such that delta_n = bn . x[dofs], delta_s = bs . x[dofs] where x holds
+    (u_x, u_y, phi = r theta) per particle.
+    """
+    m = len(ids)
+    dofs = np.empty((m, 6), np.int64)
+    bn = np.zeros((m, 6))
+    bs = np.zeros((m, 6))
+    for k in range(m):
+        c = ids[k]
+        p = contacts[c, 0]
+        q = contacts[c, 1]
+        nx = normals[c, 0]
+        ny = normals[c, 1]
+        tx = -ny
+        ty = nx
+        for j in range(3):
+            dofs[k, j] = 3 * p + j
+            dofs[k, 3 + j] = 3 * q + j
+        bn[k, 0] = -nx
+        bn[k, 1] = -ny
+        bn[k, 3] = nx
+        bn[k, 4] = ny
+        bs[k, 0] = -tx
+        bs[k, 1] = -ty
+        bs[k, 2] = -arms[c, 0] / radii[p]
+        bs[k, 3] = tx
+        bs[k, 4] = ty
+        bs[k, 5] = -arms[c, 1] / radii[q]
+    return dofs, bn, bs
+
+
+@njit(**JIT)
+def stiffness_triplets(contacts, normals, arms, radii, kn, ks, damage):
+    """COO triplets of the lattice stiffness (N/m) in scaled dofs, Eq. 1-2 with (1 - D).
+
+    Each contact adds (1 - D)(k_n bn bn^T + k_s bs bs^T), a 6 x 6 block.
+    """
+    m = len(contacts)
+    ids = np.arange(m)
+    dofs, bn, bs = contact_b_vectors(contacts, normals, arms, radii, ids)
+    rows = np.empty(36 * m, np.int64)
+    cols = np.empty(36 * m, np.int64)
+    vals = np.empty(36 * m)
+    e = 0
+    for c in range(m):
+        s = 1.0 - damage[c]
+        for i in range(6):
+            for j in range(6):
+                rows[e] = dofs[c, i]
+                cols[e] = dofs[c, j]
+                vals[e] = s * (kn[c] * bn[c, i] * bn[c, j] + ks[c] * bs[c, i] * bs[c, j])
+                e += 1
+    return rows, cols, vals
+
+
+@njit(**JIT)
+def contact_displacements(u, contacts, normals, arms, ids):
+    """Relative displacements delta_n, delta_s (m) of contacts ``ids`` from u = (u_x, u_y, theta)."""
+    m = len(ids)
+    dn = np.empty(m)
+    ds = np.empty(m)
+    for k in range(m):
+        c = ids[k]
+        p = contacts[c, 0]
+        q = contacts[c, 1]
+        nx = normals[c, 0]
+        ny = normals[c, 1]
+        dux = u[q, 0] - u[p, 0]
+        duy = u[q, 1] - u[p, 1]
+        dn[k] = dux * nx + duy * ny
+        ds[k] = -dux * ny + duy * nx - (arms[c, 0] * u[p, 2] + arms[c, 1] * u[q, 2])
+    return dn, ds
+
+
+@njit(**JIT)
+def contact_forces(dn, ds, kn, ks, damage):
+    """Eq. 1-2 (static part): F_n = (1 - D) k_n0 delta_n, F_s = (1 - D) k_s0 delta_s, in N."""
+    s = 1.0 - damage
+    return s * kn * dn, s * ks * ds
+
+
+@njit(**JIT)
+def resultant(fn, fs, dn, ds):
+    """Eq. 3-5: resultant force F (N), its angle theta to the tangent (rad) and the projected
+    displacement delta = delta_n sin(theta) + delta_s cos(theta) (m).
+
+    theta = atan2(F_n, F_s), the quadrant-aware form of Eq. 4.
+    """
+    m = len(fn)
+    force = np.empty(m)
+    theta = np.empty(m)
+    delta = np.empty(m)
+    for k in range(m):
+        force[k] = math.sqrt(fn[k] * fn[k] + fs[k] * fs[k])
+        theta[k] = math.atan2(fn[k], fs[k])
+        delta[k] = dn[k] * math.sin(theta[k]) + ds[k] * math.cos(theta[k])
+    return force, theta, delta
+
+
+@njit(**JIT)
+def resultant_stiffness(kn0, ks0, theta):
+    """Eq. 7: intact stiffness along the resultant, k_0 = k_n0 k_s0 / (k_n0 cos^2 + k_s0 sin^2), N/m."""
+    c = np.cos(theta)
+    s = np.sin(theta)
+    return kn0 * ks0 / (kn0 * c * c + ks0 * s * s)
+
+
+@njit(**JIT)
+def tip_state(dn, ds, kn0, ks0, damage):
+    """Resultant force F (N), projected displacement delta (m) and k_0 (N/m) of tip contacts.
+
+    Chains Eq. 1-2, 3-5 and 7 for the contacts whose relative displacements are given.
+    """
+    fn, fs = contact_forces(dn, ds, kn0, ks0, damage)
+    force, theta, delta = resultant(fn, fs, dn, ds)
+    return force, delta, resultant_stiffness(kn0, ks0, theta)

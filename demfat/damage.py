@@ -1,0 +1,110 @@
+"""Damage and sub-particle crack extension, Eq. 12-14, and the Paris law, Eq. 16.
+
+a_c is the crack extension inside the tip contact (0 <= a_c <= d, m), D its damage (0 intact,
+1 broken), p the force-release variable of Eq. 11 (dimensionless). Kernels work on arrays of
+tips so one call serves every crack tip of a specimen.
+"""
+
+import numpy as np
+
+from demfat._jit import JIT, njit
+
+
+@njit(**JIT)
+def crack_from_damage(damage, p):
+    """Eq. 12: a_c / d = D / (1 + p (1 - D))."""
+    return damage / (1.0 + p * (1.0 - damage))
+
+
+@njit(**JIT)
+def damage_from_crack(ratio, p):
+    """Eq. 13: D = 1 - (1 - a_c/d) / (1 + p a_c/d), with ``ratio`` = a_c / d."""
+    return 1.0 - (1.0 - ratio) / (1.0 + p * ratio)
+
+
+@njit(**JIT)
+def damage_per_crack(a_c, p, diameter):
+    """Eq. 14: dD/da_c = (1 + p) / (d (1 + p a_c/d)^2), in 1/m."""
+    x = 1.0 + p * a_c / diameter
+    return (1.0 + p) / (diameter * x * x)
+
+
+@njit(**JIT)
+def paris_rate(g, modulus, c, m, k_ref):
+    """Eq. 16 with a reference intensity: da/dN = C (sqrt(G E) / K_ref)^M, m/cycle.
+
+    G in J/m^2, E in Pa, K_ref in Pa m^0.5 (K_ref = 1 Pa m^0.5 is the paper's form).
+    """
+    return c * (g * modulus / (k_ref * k_ref)) ** (0.5 * m)
+
+
+@njit(**JIT)
+def force_release(k0, delta_prev, force_prev, delta, force):
+    """Sec. 3.2 (a): p = -k_0 (delta_i - delta_{i-1}) / (F_i - F_{i-1})."""
+    return -k0 * (delta - delta_prev) / (force - force_prev)
+
+
+@njit(**JIT)
+def released_energy(delta_prev, force_prev, delta, force):
+    """Sec. 3.2 (b): U_c = |delta_{i-1} F_i - delta_i F_{i-1}| / 2, the triangle (0,0), i-1, i; J."""
+    return 0.5 * abs(delta_prev * force - delta * force_prev)
+
+
+@njit(**JIT)
+def paper_rates(delta_prev, force_prev, delta, force, k0, da_c, a_c, stale, p_last, g_last,
+                thickness, diameter, modulus, c, m, k_ref):
+    """Sec. 3.2 steps (a)-(e) for every tip, as rates per cycle.
+
+    ``da_c`` is the crack extension of each tip's last step (m). A tip flagged ``stale`` had its
+    last pair of states disturbed by a change elsewhere; it reuses ``p_last`` and ``g_last``.
+    Returns p, G (J/m^2, Eq. 8: U_c / (w da_c)), da_c/dN (m/cycle, Eq. 16) and dD/dN (Eq. 14).
+    """
+    n = len(delta)
+    p = np.empty(n)
+    g = np.empty(n)
+    rate_a = np.empty(n)
+    rate_d = np.empty(n)
+    for i in range(n):
+        if stale[i]:
+            p[i] = p_last[i]
+            g[i] = g_last[i]
+        else:
+            p[i] = force_release(k0[i], delta_prev[i], force_prev[i], delta[i], force[i])
+            g[i] = released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (
+                thickness * da_c[i])
+        rate_a[i] = paris_rate(g[i], modulus, c, m, k_ref)
+        rate_d[i] = rate_a[i] * damage_per_crack(a_c[i], p[i], diameter)
+    return p, g, rate_a, rate_d
+
+
+@njit(**JIT)
+def paper_step(delta_prev, force_prev, delta, force, k0, da_c, a_c, damage, stale, p_last,
+               g_last, thickness, diameter, modulus, c, m, k_ref, dd_max, dn_limit):
+    """One step of Sec. 3.2 (a)-(f) for every tip.
+
+    Rates from ``paper_rates``; the cycle increment dN is the largest with dD <= ``dd_max``
+    for every tip, D <= 1 for every tip and dN <= ``dn_limit``. Returns dN, p, G, the new
+    damage and the crack extensions da_c of the step. dN is NaN when a tip has no positive
+    damage rate (its contact is not opening).
+    """
+    p, g, rate_a, rate_d = paper_rates(delta_prev, force_prev, delta, force, k0, da_c, a_c,
+                                       stale, p_last, g_last, thickness, diameter, modulus,
+                                       c, m, k_ref)
+    n = len(delta)
+    dn = dn_limit
+    for i in range(n):
+        if not (rate_d[i] > 0.0 and rate_d[i] < np.inf):
+            return np.nan, p, g, damage.copy(), np.zeros(n)
+        dn = min(dn, dd_max / rate_d[i], (1.0 - damage[i]) / rate_d[i])
+    return dn, p, g, damage + rate_d * dn, rate_a * dn
+
+
+def first_extension(damage1, p, diameter):
+    """Sec. 3.2 initialisation: a_c1 = d D_1 / (1 + p (1 - D_1)) from Eq. 12, m."""
+    return diameter * crack_from_damage(np.asarray(damage1, float), np.asarray(p, float))
+
+
+__all__ = [
+    "crack_from_damage", "damage_from_crack", "damage_per_crack", "paris_rate",
+    "force_release", "released_energy", "paper_rates", "paper_step", "first_extension",
+]

@@ -1,0 +1,269 @@
+"""The fatigue loop of Sec. 3.2, per crack tip, with one global cycle count N.
+
+Each tip holds its contact, damage D, sub-particle extension a_c and the last two states
+(delta, F) of its contact. Per step:
+
+(a)-(e) p, U_c, G (Eq. 8), da_c/dN (Eq. 16) and dD/dN (Eq. 14) for every tip;
+        the cycle increment dN is the largest for which no tip's dD exceeds ``dD_max`` and no
+        tip passes D = 1 (the step that ends a contact lands on D = 1);
+(f)     D += dD, a_c += da_c;
+(g)     a new quasi-static solve gives the next (delta, F).
+
+A contact starts (Sec. 3.2) by recording (delta_0, F_0) at D = 0, imposing D_1, solving and
+taking p from the two points and a_c1 from Eq. 12. When D reaches 1 the contact is broken, the
+crack gains one diameter, and the next tip is the intact contact of largest tensile normal force
+within 4 d of the old tip. The crack length of a tip is a = a0 + (contacts broken) d + a_c.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from demfat.contact import contact_displacements, tip_state
+from demfat.damage import first_extension, paper_step
+from demfat.errors import SingularStiffness
+
+#: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
+BREAK_TOLERANCE = 1e-9
+#: Radius of the tip search, in diameters (Sec. 3.2, "Crack tips identification").
+SEARCH_RADIUS = 4.0
+
+#: Datasets of the history, one row per step: name -> (per tip, units, description).
+HISTORY = {
+    "N": (False, "cycles", "number of loading cycles"),
+    "dN": (False, "cycles", "cycle increment of the step"),
+    "a": (False, "m", "crack length, mean of the tips"),
+    "a_rel": (False, "1", "a / b (plate)"),
+    "delta_bar": (False, "m", "displacement measure: mean top minus mean bottom row (plate)"),
+    "delta_ratio": (False, "1", "delta_bar of the intact model / delta_bar"),
+    "tip_a": (True, "m", "crack length of each tip, a0 + broken d + a_c"),
+    "tip_D": (True, "1", "damage D of each tip contact after the step"),
+    "tip_a_c": (True, "m", "sub-particle crack extension a_c of each tip after the step"),
+    "tip_p": (True, "1", "force release variable p used for the step (Sec. 3.2 a)"),
+    "tip_G": (True, "J/m^2", "energy release rate G used for the step (Sec. 3.2 c, Eq. 8)"),
+    "tip_contact": (True, "index", "contact of each tip during the step"),
+}
+
+
+@dataclass(frozen=True)
+class FatigueSettings:
+    """Parameters of the loop (SI): Paris law (Eq. 16), D_1, step cap and stop limits."""
+
+    modulus: float  #: E, Pa
+    paris_c: float  #: C, m/cycle at sqrt(GE) = K_ref
+    paris_m: float  #: M
+    k_ref: float  #: K_ref, Pa m^0.5
+    d1: float = 1e-4
+    dD_max: float = 1e-3
+    a_rel_max: float = 0.8
+    n_max: float = float("inf")
+    max_steps: int = 10_000_000
+
+
+@dataclass
+class FatigueOutcome:
+    """How a run ended and the state it ended in."""
+
+    status: str  #: "complete", "failed" or "interrupted"
+    stop_reason: str
+    steps: int
+    n_cycles: float
+    a_rel: float
+    damage: np.ndarray
+    crack_paths: list = field(default_factory=list)  #: broken contacts of each tip, in order
+    wall_time: float = 0.0
+
+
+class _History:
+    """Fixed-size row buffer handed to ``on_records`` when full and at the end."""
+
+    def __init__(self, n_tips, size, sink):
+        self.size, self.sink, self.n = size, sink, 0
+        self.data = {k: np.zeros((size, n_tips) if per_tip else size,
+                                 np.int64 if k == "tip_contact" else float)
+                     for k, (per_tip, _, _) in HISTORY.items()}
+
+    def row(self):
+        """Index of the next row; the caller fills ``data[name][index]``."""
+        if self.n == self.size:
+            self.flush()
+        self.n += 1
+        return self.n - 1
+
+    def flush(self):
+        if self.n and self.sink is not None:
+            self.sink({k: v[: self.n].copy() for k, v in self.data.items()})
+        self.n = 0
+
+
+def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: float,
+                on_records=None, on_progress=None, chunk: int = 4096) -> FatigueOutcome:
+    """Run the Sec. 3.2 loop on ``specimen`` with ``solver`` until a stop limit.
+
+    ``on_records(dict of arrays)`` receives the history in blocks of rows; ``on_progress(steps,
+    N, a_rel)`` is called every few hundred steps. Ctrl-C ends the run with status
+    "interrupted"; a singular stiffness ends it with status "failed". Rows computed before
+    either are delivered.
+    """
+    loop = _Loop(specimen, solver, settings, delta_bar_intact, on_progress)
+    history = _History(specimen.n_tips, chunk, on_records)
+    start = time.perf_counter()
+    try:
+        status, reason = "complete", loop.run(history)
+    except SingularStiffness as exc:
+        status, reason = "failed", str(exc)
+    except _FinalFracture as exc:
+        status, reason = "complete", str(exc)
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "interrupted by the user"
+    finally:
+        history.flush()
+    return FatigueOutcome(status, reason, loop.steps, loop.n_cycles, loop.a_rel(),
+                          solver.damage(), [list(p) for p in loop.paths],
+                          time.perf_counter() - start)
+
+
+class _FinalFracture(Exception):
+    """A tip's contact no longer sheds force as it is damaged: the ligament fails."""
+
+
+class _Loop:
+    def __init__(self, specimen, solver, settings, delta_bar_intact, on_progress):
+        self.sp, self.solver, self.s = specimen, solver, settings
+        self.dbar0 = delta_bar_intact
+        self.on_progress = on_progress
+        n = specimen.n_tips
+        self.tips = specimen.tips.astype(np.int64).copy()
+        self.D = np.zeros(n)
+        self.a_c = np.zeros(n)
+        self.broken = np.zeros(n, np.int64)
+        self.prev_delta, self.prev_force = np.zeros(n), np.zeros(n)
+        self.delta, self.force, self.k0 = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.da_c = np.zeros(n)
+        self.p, self.g = np.full(n, np.nan), np.full(n, np.nan)
+        self.stale = np.zeros(n, np.bool_)
+        self.n_cycles, self.steps = 0.0, 0
+        self.paths = [[] for _ in range(n)]
+        self.points = specimen.packing.contact_points
+
+    def a_tip(self):
+        return self.sp.a0 + self.broken * self.sp.diameter + self.a_c
+
+    def a_rel(self):
+        return float(self.a_tip().mean() / self.sp.ref_length)
+
+    def measure(self):
+        """(F, delta, k0) of every tip contact at the current damage (Eq. 1-7)."""
+        t = self.tips
+        dn, ds = self.solver.contact_displacements(t)
+        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t], self.D)
+
+    def record(self, history, dn_step):
+        """Append the current state as a history row; returns a / b."""
+        a_tip = self.sp.a0 + self.broken * self.sp.diameter + self.a_c
+        a = float(np.add.reduce(a_tip)) / len(a_tip)
+        dbar = self.solver.delta_bar()
+        i, h = history.row(), history.data
+        h["N"][i], h["dN"][i], h["a"][i] = self.n_cycles, dn_step, a
+        h["a_rel"][i] = a / self.sp.ref_length
+        h["delta_bar"][i], h["delta_ratio"][i] = dbar, self.dbar0 / dbar
+        h["tip_a"][i], h["tip_D"][i], h["tip_a_c"][i] = a_tip, self.D, self.a_c
+        h["tip_p"][i], h["tip_G"][i], h["tip_contact"][i] = self.p, self.g, self.tips
+        return a / self.sp.ref_length
+
+    def start(self, new):
+        """Sec. 3.2 initialisation of the tips ``new`` (boolean mask), all at D = 0."""
+        force0, delta0 = self.force[new].copy(), self.delta[new].copy()
+        self.D[new] = self.s.d1
+        self.solver.set_damage(self.tips[new], self.s.d1)
+        force, delta, k0 = self.measure()
+        p1 = -k0[new] * (delta[new] - delta0) / (force[new] - force0)
+        self.a_c[new] = first_extension(self.s.d1, p1, self.sp.diameter)
+        self.da_c[new] = self.a_c[new]
+        self.prev_delta[new], self.prev_force[new] = delta0, force0
+        self.stale = ~new  # the other tips moved without a change of their own damage
+        self.delta, self.force, self.k0 = delta, force, k0
+
+    def unstable_reason(self, p, g):
+        bad = np.flatnonzero(~(np.isfinite(p) & np.isfinite(g) & (g > 0) & (p > -1)))
+        k = int(bad[0]) if len(bad) else 0
+        return (f"final fracture: the force of tip {k}'s contact ({self.tips[k]}) no longer "
+                f"drops as its damage grows (p = {p[k]:.4g}, G = {g[k]:.4g} J/m^2); the "
+                "remaining ligament cannot shed load and Sec. 3.2 does not apply beyond here")
+
+    def next_tip(self, old, taken):
+        """Intact contact of largest tensile normal force within 4 d of contact ``old``."""
+        pk = self.sp.packing
+        dist = np.linalg.norm(self.points - self.points[old], axis=1)
+        near = (dist <= SEARCH_RADIUS * self.sp.diameter * (1 + 1e-9)) & (self.damage == 0.0)
+        cand = np.setdiff1d(np.flatnonzero(near), taken)
+        if not len(cand):
+            return None
+        dn, _ = contact_displacements(self.u, pk.contacts, pk.normals, pk.arms, cand)
+        fn = self.sp.kn[cand] * dn
+        best = int(np.argmax(fn))
+        return int(cand[best]) if fn[best] > 0 else None
+
+    def run(self, history):
+        s, d, w = self.s, self.sp.diameter, self.sp.thickness
+        self.force, self.delta, self.k0 = self.measure()
+        self.record(history, 0.0)
+        self.start(np.ones(len(self.tips), np.bool_))
+        last_report = 0
+        while True:
+            dn_step, p, g, d_new, da_c = paper_step(
+                self.prev_delta, self.prev_force, self.delta, self.force, self.k0, self.da_c,
+                self.a_c, self.D, self.stale, self.p, self.g, w, d, s.modulus, s.paris_c,
+                s.paris_m, s.k_ref, s.dD_max, s.n_max - self.n_cycles)
+            if not dn_step >= 0:
+                raise _FinalFracture(self.unstable_reason(p, g))
+            ends = 1.0 - d_new <= BREAK_TOLERANCE
+            d_new[ends] = 1.0
+            self.da_c = da_c
+            self.a_c = self.a_c + self.da_c
+            self.D = d_new
+            self.solver.set_damage(self.tips, d_new)
+            force, delta, k0 = self.measure()
+            self.prev_delta, self.prev_force = self.delta, self.force
+            self.delta, self.force, self.k0 = delta, force, k0
+            self.stale[:] = False
+            self.p, self.g = p, g
+            self.n_cycles += dn_step
+            self.steps += 1
+            self.a_c[ends] = d
+            a_rel = self.record(history, dn_step)
+            if self.on_progress is not None and self.steps - last_report >= 200:
+                last_report = self.steps
+                self.on_progress(self.steps, self.n_cycles, a_rel)
+            if a_rel >= s.a_rel_max:
+                return f"a/b reached a_rel_max = {s.a_rel_max:g}"
+            if self.n_cycles >= s.n_max:
+                return f"N reached N_max = {s.n_max:g}"
+            if self.steps >= s.max_steps:
+                return f"step count reached max_steps = {s.max_steps}"
+            if ends.any():
+                reason = self.advance_tips(ends)
+                if reason:
+                    return reason
+
+    def advance_tips(self, ends):
+        """Break the tip contacts that reached D = 1 and start the next ones."""
+        for k in np.flatnonzero(ends):
+            self.paths[k].append(int(self.tips[k]))
+        self.broken[ends] += 1
+        self.a_c[ends] = 0.0
+        self.solver.commit()
+        self.damage = self.solver.damage()
+        self.u = self.solver.displacement()
+        for k in np.flatnonzero(ends):
+            taken = np.delete(self.tips, k)
+            tip = self.next_tip(int(self.tips[k]), taken)
+            if tip is None:
+                return (f"no intact contact in tension within {SEARCH_RADIUS:g} d of tip {k} "
+                        "(specimen separated)")
+            self.tips[k] = tip
+        self.D[ends] = 0.0
+        self.force, self.delta, self.k0 = self.measure()
+        self.start(ends)
+        return None

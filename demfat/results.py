@@ -1,0 +1,139 @@
+"""The HDF5 results file of a run (layout in the README, "Results file").
+
+The file is written as ``<name>.h5.partial`` while the run goes on, with the history appended
+in blocks and flushed, and renamed to ``<name>.h5`` when the run ends, whatever way it ends
+(status complete, interrupted or failed). A killed process leaves the ``.partial`` file with
+status "running" and the rows flushed so far.
+"""
+
+import datetime
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from demfat import __version__
+from demfat.errors import InputError
+from demfat.fatigue import HISTORY
+
+FORMAT = "demfat-result"
+FORMAT_VERSION = 1
+
+
+def _dataset(group, name, data, units, description):
+    ds = group.create_dataset(name, data=data)
+    ds.attrs["units"] = units
+    ds.attrs["description"] = description
+    return ds
+
+
+def check_output(path: Path, force: bool) -> None:
+    """Refuse an output that exists (unless ``force``) or cannot be created; touches nothing."""
+    if path.is_dir():
+        raise InputError(f"{path}: output path is a directory; expected a file name (.h5)")
+    if path.exists() and not force:
+        raise InputError(f"{path}: result exists; use --force to overwrite it or -o to choose "
+                         "another file")
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise InputError(f"{path}: cannot create the result file here ({parent} is not a "
+                         "writable directory)")
+
+
+class ResultWriter:
+    """Writes one run's results file atomically (temporary file, then rename)."""
+
+    def __init__(self, path, case, specimen, n_tips: int):
+        self.path = Path(path)
+        self.tmp = self.path.with_name(self.path.name + ".partial")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = h5py.File(self.tmp, "w")
+        f = self.file
+        f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, demfat_version=__version__,
+                       created=datetime.datetime.now(datetime.timezone.utc).isoformat(),
+                       status="running", stop_reason="", case_name=case.case.name,
+                       specimen=specimen.kind, solver=case.solver.kind,
+                       scheme=case.fatigue.scheme)
+        inp = f.create_group("input")
+        inp.create_dataset("case_toml", data=case.text)
+        inp.create_dataset("resolved_toml", data=case.resolved_toml())
+        inp.attrs["source"] = str(case.source)
+        self._history = f.create_group("history")
+        for name, (per_tip, units, description) in HISTORY.items():
+            shape = (0, n_tips) if per_tip else (0,)
+            dtype = np.int64 if name == "tip_contact" else np.float64
+            ds = self._history.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:],
+                                              dtype=dtype, chunks=(4096,) + shape[1:])
+            ds.attrs["units"] = units
+            ds.attrs["description"] = description
+        self._write_lattice(specimen)
+        f.flush()
+
+    def _write_lattice(self, specimen):
+        pk = specimen.packing
+        g = self.file.create_group("lattice")
+        _dataset(g, "positions", pk.positions, "m", "particle centres x, y")
+        _dataset(g, "radii", pk.radii, "m", "particle radii")
+        _dataset(g, "contacts", pk.contacts, "index", "particles p, q of each contact")
+        _dataset(g, "normals", pk.normals, "1", "unit normal of each contact, p to q")
+        _dataset(g, "kn", specimen.kn, "N/m", "intact normal stiffness k_n0 of each contact")
+        _dataset(g, "ks", specimen.ks, "N/m", "intact shear stiffness k_s0 of each contact")
+        _dataset(g, "initial_damage", specimen.damage0, "1", "damage D at N = 0")
+        _dataset(g, "initial_tips", specimen.tips, "index", "tip contacts at N = 0")
+        g.attrs.update(n_particles=pk.n_particles, n_contacts=pk.n_contacts,
+                       n_rows=specimen.n_rows, n_cols=specimen.n_cols,
+                       diameter=specimen.diameter, thickness=specimen.thickness,
+                       a0=specimen.a0, ref_length=specimen.ref_length,
+                       total_load=specimen.total_load)
+
+    def set_attrs(self, **attrs):
+        self.file.attrs.update(attrs)
+
+    def set_lattice_attrs(self, **attrs):
+        self.file["lattice"].attrs.update(attrs)
+
+    def append(self, rows: dict) -> None:
+        """Append a block of history rows (arrays of equal length) and flush to disk."""
+        n = len(rows["N"])
+        for name, values in rows.items():
+            ds = self._history[name]
+            start = ds.shape[0]
+            ds.resize(start + n, axis=0)
+            ds[start:] = values
+        self.file.flush()
+
+    def finish(self, status, stop_reason, damage=None, crack_paths=(), **attrs):
+        """Write the final state, close, and move the file to its final name."""
+        f = self.file
+        if damage is not None:
+            _dataset(f["lattice"], "final_damage", damage, "1", "damage D at the end of the run")
+        paths = f["lattice"].create_group("crack_paths")
+        paths.attrs["description"] = "contacts broken by each tip, in order"
+        for k, path in enumerate(crack_paths):
+            _dataset(paths, f"tip{k}", np.asarray(path, np.int64), "index",
+                     f"contacts broken by tip {k}, in order")
+        f.attrs.update(status=status, stop_reason=stop_reason, steps=len(f["history/N"]),
+                       finished=datetime.datetime.now(datetime.timezone.utc).isoformat(), **attrs)
+        f.close()
+        os.replace(self.tmp, self.path)
+
+    def discard(self):
+        """Remove the temporary file (a run that failed before computing anything)."""
+        try:
+            self.file.close()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+
+def read_history(path) -> dict:
+    """The /history datasets of a result as arrays, and the root attributes under 'attrs'."""
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != FORMAT:
+            raise InputError(f"{path}: not a demfat result file")
+        out = {k: f["history"][k][()] for k in f["history"]}
+        out["attrs"] = dict(f.attrs)
+        out["lattice_attrs"] = dict(f["lattice"].attrs)
+    return out

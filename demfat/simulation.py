@@ -1,0 +1,99 @@
+"""`demfat run`: a case file in, a results file out."""
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from demfat.case import Case
+from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.results import ResultWriter, check_output
+from demfat.solvers import make_solver
+from demfat.errors import SingularStiffness
+from demfat.specimen import Specimen, plate
+
+
+@dataclass
+class RunSummary:
+    """What the command line prints after a run."""
+
+    case_name: str
+    path: Path
+    status: str
+    stop_reason: str
+    steps: int
+    n_cycles: float
+    a_rel: float
+    delta_ratio_initial: float
+    delta_ratio_final: float
+    n_particles: int
+    n_contacts: int
+    solver: str
+    wall_time: float
+
+
+def build_specimen(case: Case) -> Specimen:
+    """The specimen a case describes (the plate of Sec. 4.1)."""
+    sp = case.specimen
+    return plate(sp.width, sp.height, sp.thickness, case.packing.diameter, sp.crack_length,
+                 case.loading.sigma, case.kn, case.ks)
+
+
+def fatigue_settings(case: Case) -> FatigueSettings:
+    fa, pa = case.fatigue, case.paris
+    return FatigueSettings(modulus=case.material.E, paris_c=pa.C, paris_m=pa.M, k_ref=pa.K_ref,
+                           d1=fa.D1, dD_max=fa.dD_max, a_rel_max=fa.a_rel_max, n_max=fa.N_max,
+                           max_steps=fa.max_steps)
+
+
+def intact_delta_bar(solver, specimen) -> float:
+    """The model's own delta_bar with every contact intact (the initial crack restored),
+    solved through the solver's low-rank update."""
+    cracked = np.flatnonzero(specimen.damage0)
+    if not len(cracked):
+        return solver.delta_bar()
+    solver.set_damage(cracked, 0.0)
+    value = solver.delta_bar()
+    solver.set_damage(cracked, specimen.damage0[cracked])
+    return value
+
+
+def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSummary:
+    """Build the lattice, run the Sec. 3.2 fatigue loop and write the results file."""
+    path = Path(output) if output is not None else case.output_path
+    check_output(path, force)
+    start = time.perf_counter()
+    specimen = build_specimen(case)
+    writer = ResultWriter(path, case, specimen, specimen.n_tips)
+    last = {}
+
+    def on_records(rows):
+        writer.append(rows)
+        last.update({k: v[-1] for k, v in rows.items()})
+        last.setdefault("first_ratio", rows["delta_ratio"][0])
+
+    try:
+        solver = make_solver(case.solver.kind, specimen)
+        # The square lattice's closed form equals its intact solve to round-off (tested), and
+        # costs nothing; intact_delta_bar() is the general route.
+        dbar0 = specimen.intact_delta_bar()
+        writer.set_lattice_attrs(delta_bar_intact=dbar0)
+        outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
+                              on_records=on_records, on_progress=on_progress)
+    except SingularStiffness as exc:
+        wall = time.perf_counter() - start
+        writer.finish("failed", str(exc), wall_time=wall)
+        return RunSummary(case.case.name, path, "failed", str(exc), 0, 0.0, float("nan"),
+                          float("nan"), float("nan"), specimen.packing.n_particles,
+                          specimen.packing.n_contacts, case.solver.kind, wall)
+    except BaseException:
+        writer.discard()
+        raise
+    wall = time.perf_counter() - start
+    writer.finish(outcome.status, outcome.stop_reason, outcome.damage, outcome.crack_paths,
+                  wall_time=wall, final_N=outcome.n_cycles, final_a_rel=outcome.a_rel)
+    return RunSummary(case.case.name, path, outcome.status, outcome.stop_reason, outcome.steps,
+                      outcome.n_cycles, outcome.a_rel, float(last.get("first_ratio", np.nan)),
+                      float(last.get("delta_ratio", np.nan)), specimen.packing.n_particles,
+                      specimen.packing.n_contacts, case.solver.kind, wall)

@@ -1,0 +1,40 @@
+"""Quasi-static solvers: given the damage of every contact, the equilibrium of the lattice.
+
+A solver holds the damage of every contact. ``set_damage`` changes some of them; the queries
+return the equilibrium under the specimen's load at the current damage. ``commit`` tells the
+solver that the current damage will stay the reference for a while (a performance hint: the
+implicit solver rebuilds its low-rank base there). The fatigue loop does not know which solver
+it has.
+"""
+
+from typing import Protocol
+
+import numpy as np
+
+
+class Solver(Protocol):
+    name: str
+
+    def set_damage(self, contacts: np.ndarray, damage: np.ndarray) -> None: ...
+
+    def damage(self) -> np.ndarray: ...
+
+    def commit(self) -> None: ...
+
+    def contact_displacements(self, contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """delta_n, delta_s (m) of the given contacts."""
+
+    def delta_bar(self) -> float:
+        """The specimen's displacement measure (m)."""
+
+    def displacement(self) -> np.ndarray:
+        """(n_particles, 3) u_x, u_y (m), theta (rad)."""
+
+
+def make_solver(kind: str, specimen) -> Solver:
+    """The solver of the given kind for a specimen, at the specimen's initial damage."""
+    if kind == "implicit":
+        from demfat.solvers.implicit import ImplicitSolver
+
+        return ImplicitSolver.for_specimen(specimen)
+    raise ValueError(f"unknown solver kind {kind!r}")

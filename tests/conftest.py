@@ -1,0 +1,47 @@
+"""Shared helpers: paths, the plate of the paper, running the CLI in a real process."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = ROOT / "cases"
+
+#: The Sec. 4.1 plate: 2b = 100 mm, h = 160 mm, w = 1 m, a0 = 12 mm, E = 10 GPa, sigma = 1 MPa.
+PLATE = dict(width=0.1, height=0.16, thickness=1.0, crack_length=0.012, sigma=1e6,
+             kn=1e10, ks=1e10)
+E = 10e9
+
+
+def run_cli(*args, cwd=None, timeout=300):
+    """Run `python -m demfat ARGS` in a new process; returns CompletedProcess (text)."""
+    return subprocess.run([sys.executable, "-m", "demfat", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def history(path):
+    from demfat.results import read_history
+
+    return read_history(path)
+
+
+@pytest.fixture
+def plate_factory():
+    from demfat.specimen import plate
+
+    def make(diameter, **over):
+        kw = dict(PLATE, **over)
+        return plate(kw["width"], kw["height"], kw["thickness"], diameter, kw["crack_length"],
+                     kw["sigma"], kw["kn"], kw["ks"])
+
+    return make
+
+
+def rel(a, b):
+    return abs(a - b) / abs(b)
+
+
+__all__ = ["ROOT", "CASES", "PLATE", "E", "run_cli", "history", "rel", "np"]

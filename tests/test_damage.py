@@ -1,0 +1,51 @@
+"""Damage and crack extension, Eq. 12-14, and the Paris law, Eq. 16."""
+
+import numpy as np
+import pytest
+
+from demfat.damage import (crack_from_damage, damage_from_crack, damage_per_crack, paris_rate,
+                           paper_rates, released_energy)
+
+
+@pytest.mark.parametrize("p", [0.0, 0.5, 2.85, 10.0])
+def test_eq12_inverts_eq13(p):
+    x = np.linspace(0, 1, 11)
+    damage = damage_from_crack(x, p)
+    np.testing.assert_allclose(crack_from_damage(damage, p), x, atol=1e-14)
+    assert damage[0] == 0.0 and damage[-1] == pytest.approx(1.0)
+
+
+def test_eq13_gives_paper_initial_damage_of_the_beam():
+    """Sec. 4.2: a_c/d = 0.15 and p = 2.85 give D1 = 0.40."""
+    assert damage_from_crack(0.15, 2.85) == pytest.approx(0.40, abs=0.005)
+
+
+@pytest.mark.parametrize("p", [0.3, 2.85, 7.0])
+def test_eq14_is_the_derivative_of_eq13(p):
+    d, a_c, h = 2e-3, 0.7e-3, 1e-9
+    numeric = (damage_from_crack((a_c + h) / d, p) - damage_from_crack((a_c - h) / d, p)) / (2 * h)
+    assert damage_per_crack(a_c, p, d) == pytest.approx(numeric, rel=1e-6)
+
+
+def test_paris_rate_eq16():
+    """da/dN = C (G E)^(M/2) with K_ref = 1, and (sqrt(GE)/K_ref)^M otherwise."""
+    assert paris_rate(20.0, 1e10, 1e-12, 1.25, 1.0) == pytest.approx(1e-12 * (2e11) ** 0.625)
+    assert paris_rate(20.0, 1e10, 1e-5, 9.27, 1e6) == pytest.approx(
+        1e-5 * (np.sqrt(2e11) / 1e6) ** 9.27)
+
+
+def test_paper_rates_by_hand():
+    """Sec. 3.2 (a)-(e) on one made-up pair of states."""
+    k0, d, w, e, c, m = 1e10, 2e-3, 1.0, 1e10, 1e-12, 1.25
+    d_prev, f_prev, d_cur, f_cur = 1.0e-7, 1000.0, 1.1e-7, 900.0
+    da_c = 1e-6
+    p, g, rate_a, rate_d = paper_rates(
+        np.array([d_prev]), np.array([f_prev]), np.array([d_cur]), np.array([f_cur]),
+        np.array([k0]), np.array([da_c]), np.array([0.5e-3]), np.array([False]),
+        np.array([np.nan]), np.array([np.nan]), w, d, e, c, m, 1.0)
+    p_hand = -k0 * (d_cur - d_prev) / (f_cur - f_prev)
+    g_hand = 0.5 * abs(d_prev * f_cur - d_cur * f_prev) / (w * da_c)
+    assert p[0] == pytest.approx(p_hand) and g[0] == pytest.approx(g_hand)
+    assert rate_a[0] == pytest.approx(c * (g_hand * e) ** (m / 2))
+    assert rate_d[0] == pytest.approx(rate_a[0] * (1 + p_hand) / (d * (1 + p_hand * 0.25) ** 2))
+    assert released_energy(d_prev, f_prev, d_cur, f_cur) == pytest.approx(g_hand * da_c)

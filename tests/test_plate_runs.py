@@ -1,0 +1,91 @@
+"""`demfat run` on the paper's plates against the Eq. 15-20 theory (Sec. 4.1, Fig. 6)."""
+
+import numpy as np
+import pytest
+
+from conftest import CASES, history, run_cli
+from demfat.case import load_case
+from demfat.theory import plate_theory
+
+
+def _theory(case):
+    sp, pa = case.specimen, case.paris
+    b = sp.width / 2
+    return plate_theory(b, sp.height, case.loading.sigma, case.material.E, sp.crack_length,
+                        0.9 * b, pa.C, pa.M, pa.K_ref)
+
+
+@pytest.fixture(scope="module")
+def plate_d2(tmp_path_factory):
+    out = tmp_path_factory.mktemp("d2") / "plate_d2.h5"
+    proc = run_cli("run", CASES / "plate_d2.toml", "-o", out, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    return history(out), _theory(load_case(CASES / "plate_d2.toml"))
+
+
+def test_plate_d2_cycles_match_theory(plate_d2):
+    """N at a/b = 0.5 and 0.8 within 3 % of the theory (acceptance of the plate, d = 2 mm)."""
+    h, th = plate_d2
+    for a_rel in (0.5, 0.8):
+        n_dem = np.interp(a_rel, h["a_rel"], h["N"])
+        assert abs(n_dem / th.n_at(a_rel) - 1) < 0.03, (a_rel, n_dem, th.n_at(a_rel))
+
+
+def test_plate_d2_displacement_ratio(plate_d2):
+    """delta0/delta starts within 0.005 of 0.929 and is within 0.015 of theory at a/b = 0.8."""
+    h, th = plate_d2
+    assert abs(h["delta_ratio"][0] - 0.929) < 0.005
+    ratio = np.interp(0.8, h["a_rel"], h["delta_ratio"])
+    assert abs(ratio - th.delta_ratio_at(0.8)) < 0.015
+
+
+def test_plate_d2_history_is_consistent(plate_d2):
+    """Both tips stay mirror images, N and a grow, no step exceeds the damage cap, every
+    contact ends exactly at D = 1, and the crack follows the mid-height line."""
+    h, _ = plate_d2
+    assert h["attrs"]["status"] == "complete"
+    np.testing.assert_allclose(h["tip_a"][:, 0], h["tip_a"][:, 1], rtol=1e-9)
+    assert np.all(np.diff(h["N"]) > 0) and np.all(np.diff(h["a"]) > 0)
+    # From row 1 on: row 0 is N = 0 at D = 0, before D1 is imposed.
+    step_dd = np.diff(h["tip_D"][1:], axis=0)
+    same = h["tip_contact"][2:] == h["tip_contact"][1:-1]
+    assert step_dd[same].max() <= 1e-3 * (1 + 1e-9)
+    ends = np.flatnonzero(h["tip_D"][:, 0] == 1.0)
+    n_lat = h["lattice_attrs"]
+    assert len(ends) == round((0.8 * 0.05 - 0.012) / 0.002)
+    line_row = n_lat["n_rows"] // 2 - 1
+    first_vertical = n_lat["n_rows"] * (n_lat["n_cols"] - 1)
+    cols = h["tip_contact"][ends, 0] - first_vertical - line_row * n_lat["n_cols"]
+    np.testing.assert_array_equal(cols, np.arange(6, 6 + len(ends)))
+
+
+@pytest.mark.parametrize("name, n_tol, ratio0", [("plate_d4", 0.05, 0.923),
+                                                  ("plate_d1", 0.03, 0.931)])
+def test_other_plates_complete(tmp_path, name, n_tol, ratio0):
+    """d = 4 and 1 mm complete; their N at a/b = 0.5, 0.8 stay near theory (d = 4 mm is the
+    coarsest lattice, its G is 4-9 % high, DESIGN 2.6) and their initial ratios are the
+    model's own (DESIGN 2.3)."""
+    out = tmp_path / f"{name}.h5"
+    proc = run_cli("run", CASES / f"{name}.toml", "-o", out, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    h, th = history(out), _theory(load_case(CASES / f"{name}.toml"))
+    assert h["attrs"]["status"] == "complete"
+    assert abs(h["delta_ratio"][0] - ratio0) < 0.001
+    for a_rel in (0.5, 0.8):
+        assert abs(np.interp(a_rel, h["a_rel"], h["N"]) / th.n_at(a_rel) - 1) < n_tol
+
+
+@pytest.mark.slow
+def test_step_control_converges(tmp_path):
+    """Halving dD_max shrinks the gap to theory at a/b = 0.5 (DESIGN 2.7: first order)."""
+    case = (CASES / "plate_d2.toml").read_text()
+    gaps = []
+    for cap in (4e-3, 2e-3, 1e-3, 5e-4):
+        f = tmp_path / f"cap{cap}.toml"
+        f.write_text(case.replace("dD_max = 1e-3", f"dD_max = {cap}"))
+        out = tmp_path / f"cap{cap}.h5"
+        assert run_cli("run", f, "-o", out, "--quiet").returncode == 0
+        h = history(out)
+        th = _theory(load_case(f))
+        gaps.append(abs(np.interp(0.5, h["a_rel"], h["N"]) / th.n_at(0.5) - 1))
+    assert all(a > b for a, b in zip(gaps, gaps[1:])), gaps

@@ -1,0 +1,161 @@
+"""The results file: layout, units, atomic writing, reruns, interruption and failure."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+import tomllib
+
+from conftest import CASES, history, run_cli
+from demfat.case import load_case
+from demfat.errors import SingularStiffness
+from demfat.fatigue import HISTORY
+from demfat.results import FORMAT
+from demfat import simulation
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke") / "smoke.h5"
+    proc = run_cli("run", CASES / "smoke.toml", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
+def test_summary_and_progress(smoke):
+    out, proc = smoke
+    assert "smoke: complete (a/b reached a_rel_max = 0.8)" in proc.stdout
+    assert "final a/b" in proc.stdout and str(out) in proc.stdout
+    assert "a/b =" in proc.stderr and "N =" in proc.stderr  # the progress bar
+
+
+def test_layout_and_units(smoke):
+    out, _ = smoke
+    assert not out.with_name(out.name + ".partial").exists()
+    with h5py.File(out) as f:
+        assert f.attrs["format"] == FORMAT and f.attrs["format_version"] == 1
+        assert f.attrs["status"] == "complete"
+        for key in ("demfat_version", "created", "stop_reason", "wall_time", "solver"):
+            assert key in f.attrs
+        steps = f.attrs["steps"]
+        for name, (per_tip, units, _) in HISTORY.items():
+            ds = f["history"][name]
+            assert ds.shape == ((steps, 2) if per_tip else (steps,))
+            assert ds.attrs["units"] == units and ds.attrs["description"]
+        for name in f["lattice"]:
+            if isinstance(f["lattice"][name], h5py.Dataset):
+                assert "units" in f["lattice"][name].attrs
+        resolved = tomllib.loads(f["input/resolved_toml"][()].decode())
+        given = f["input/case_toml"][()].decode()
+    assert given == (CASES / "smoke.toml").read_text()
+    assert resolved == load_case(CASES / "smoke.toml").resolved()
+    assert resolved["material"]["kn"] == 10e9 * 1.0  # default E * thickness
+    assert resolved["fatigue"]["dD_max"] == 1e-3 and resolved["fatigue"]["D1"] == 1e-4
+
+
+def test_history_content(smoke):
+    h = history(smoke[0])
+    assert h["N"][0] == 0 and h["a"][0] == pytest.approx(0.004)
+    assert h["a_rel"][-1] >= 0.8 and np.all(np.diff(h["N"]) > 0)
+    assert h["delta_ratio"][0] == pytest.approx(
+        h["lattice_attrs"]["delta_bar_intact"] / h["delta_bar"][0])
+    np.testing.assert_allclose(h["a"], h["tip_a"].mean(axis=1))
+
+
+def test_force_replaces_the_old_result(tmp_path):
+    out = tmp_path / "r.h5"
+    assert run_cli("run", CASES / "smoke.toml", "-o", out, "-q").returncode == 0
+    created = history(out)["attrs"]["created"]
+    time.sleep(0.01)
+    proc = run_cli("run", CASES / "smoke.toml", "-o", out, "-q", "--force")
+    assert proc.returncode == 0 and proc.stdout == ""
+    assert history(out)["attrs"]["created"] != created
+
+
+def test_default_output_path(tmp_path):
+    proc = run_cli("run", CASES / "smoke.toml", "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "outputs" / "smoke.h5").exists()
+
+
+def test_interrupted_run_keeps_its_rows(tmp_path):
+    """Ctrl-C in the loop: the file gets the rows computed so far and status interrupted."""
+    calls = []
+
+    def progress(steps, n_cycles, a_rel):
+        calls.append(steps)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    case = load_case(CASES / "plate_d2.toml")
+    out = tmp_path / "int.h5"
+    summary = simulation.run_case(case, out, on_progress=progress)
+    assert summary.status == "interrupted"
+    h = history(out)
+    assert h["attrs"]["status"] == "interrupted"
+    assert len(h["N"]) == summary.steps + 1 >= calls[-1]
+
+
+def test_sigint_from_the_shell(tmp_path):
+    """A real SIGINT during `demfat run`: exit code 130, result marked interrupted."""
+    out = tmp_path / "sig.h5"
+    partial = tmp_path / "sig.h5.partial"
+    proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", CASES / "plate_d1.toml",
+                             "-o", out, "-q"], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not partial.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    h = history(out)
+    assert h["attrs"]["status"] == "interrupted" and len(h["N"]) >= 1
+    assert not partial.exists()
+
+
+def test_singular_stiffness_marks_the_result_failed(tmp_path, monkeypatch):
+    real = simulation.make_solver
+
+    def failing(kind, specimen):
+        solver = real(kind, specimen)
+
+        def commit():
+            raise SingularStiffness("stiffness matrix became singular (test)")
+
+        solver.commit = commit
+        return solver
+
+    monkeypatch.setattr(simulation, "make_solver", failing)
+    out = tmp_path / "fail.h5"
+    summary = simulation.run_case(load_case(CASES / "smoke.toml"), out)
+    assert summary.status == "failed"
+    h = history(out)
+    assert h["attrs"]["status"] == "failed" and "singular" in h["attrs"]["stop_reason"]
+    assert len(h["N"]) > 1
+
+
+def test_solver_detects_a_loose_particle(plate_factory):
+    """Breaking all four contacts of one particle leaves it free: SingularStiffness."""
+    from demfat.solvers.implicit import ImplicitSolver
+
+    sp = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp)
+    particle = 5 * sp.n_cols + 7
+    loose = np.flatnonzero((sp.packing.contacts == particle).any(axis=1))
+    solver.set_damage(loose, 1.0)
+    with pytest.raises(SingularStiffness):
+        solver.commit()
+
+
+def test_console_script_is_installed():
+    """The `demfat` console script sits beside the interpreter and matches `python -m demfat`."""
+    script = os.path.join(os.path.dirname(sys.executable), "demfat")
+    proc = subprocess.run([script, "--version"], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout == run_cli("--version").stdout
