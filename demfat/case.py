@@ -21,6 +21,8 @@ from demfat.errors import InputError
 
 SCHEMA_VERSION = 1
 REQUIRED = dataclasses.MISSING
+#: Largest lattice accepted: the sparse factorisation of 2e6 particles needs about 20 GiB.
+MAX_PARTICLES = 2_000_000
 
 
 class CaseError(InputError):
@@ -237,6 +239,10 @@ def _check_geometry(source, case):
     n_rows = _whole(source, "[specimen] height", sp.height, d, "height")
     n0 = _whole(source, "[specimen] crack_length", sp.crack_length, d, "crack")
     b = sp.width / 2
+    if n_cols * n_rows > MAX_PARTICLES:
+        raise CaseError(f"{source}: [packing] diameter = {d:g} m gives {n_cols * n_rows:,} "
+                        f"particles; at most {MAX_PARTICLES:,} fit in memory (diameter >= "
+                        f"{math.sqrt(sp.width * sp.height / MAX_PARTICLES):.3g} m)")
     if n_rows < 2:
         raise CaseError(f"{source}: [specimen] height = {sp.height:g} m holds {n_rows} particle "
                         f"row(s); at least 2 are needed (height >= {2 * d:g} m)")

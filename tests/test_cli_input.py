@@ -50,6 +50,8 @@ BAD = {
                         r"\[specimen\] crack_length = .* nearest valid value 0.006 m"),
     "a_rel_max below a0/b": (lambda t: _edit(t, "a_rel_max = 0.8", "a_rel_max = 0.2"),
                              r"\[fatigue\] a_rel_max = 0.2 must exceed the initial a0/b"),
+    "too many particles": (lambda t: _edit(t, "diameter = 0.002", "diameter = 0.000002"),
+                           r"\[packing\] diameter = 2e-06 m gives 192,000,000 particles"),
     "bad case name": (lambda t: _edit(t, 'name = "smoke"', 'name = "my case/1"'),
                       r"\[case\] name = 'my case/1': expected letters"),
 }
