@@ -119,6 +119,162 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         raise typer.Exit(130)
 
 
+compare_app = typer.Typer(help="Compare results with the LEFM theory or the lattice's "
+                                "compliance.", no_args_is_help=True)
+app.add_typer(compare_app, name="compare")
+
+_RESULTS = typer.Argument(..., metavar="RESULT.h5...", help="Result files of `demfat run`.")
+
+
+def _open_all(paths):
+    from demfat.results import open_result
+
+    return [open_result(p) for p in paths]
+
+
+def _guard(fn):
+    """Run ``fn``; map demfat errors to one line and an exit code."""
+    try:
+        return fn()
+    except InputError as exc:
+        _fail(str(exc), 2)
+    except DemfatError as exc:
+        _fail(str(exc), 1)
+
+
+@compare_app.command("theory")
+def compare_theory_cmd(results: list[Path] = _RESULTS,
+                       as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+                       tolerance: Optional[float] = typer.Option(
+                           None, "--tolerance", metavar="REL", min=0.0,
+                           help="Exit 3 if a relative difference of N or of the ratio "
+                                "exceeds REL.")):
+    """DEM beside the LEFM prediction (plate: Eq. 15-20); writes /theory into each result."""
+    from demfat.compare import compare_theory
+    from demfat.report import comparison_table, to_json
+
+    comps = _guard(lambda: [compare_theory(r) for r in _open_all(results)])
+    if as_json:
+        typer.echo(to_json([c.as_dict() for c in comps]))
+    else:
+        typer.echo("\n\n".join(comparison_table(c) for c in comps))
+    _check_tolerance(comps, tolerance)
+
+
+def _check_tolerance(comps, tolerance):
+    if tolerance is None:
+        return
+    worst = max(c.worst_relative() for c in comps)
+    if worst > tolerance:
+        typer.echo(f"tolerance exceeded: largest relative difference {worst:.4g} > "
+                   f"{tolerance:g}", err=True)
+        raise typer.Exit(3)
+
+
+@compare_app.command("compliance")
+def compare_compliance_cmd(results: list[Path] = _RESULTS,
+                           as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+                           tolerance: Optional[float] = typer.Option(
+                               None, "--tolerance", metavar="REL", min=0.0,
+                               help="Exit 3 if DEM and compliance differ by more than REL.")):
+    """Split the DEM - theory gap: break the recorded crack path contact by contact (exact
+    solves), integrate the Paris law over the lattice's own G; writes /compliance."""
+    from demfat.compare import compare_compliance
+    from demfat.report import comparison_table, to_json
+
+    out = _guard(lambda: [compare_compliance(r) for r in _open_all(results)])
+    if as_json:
+        typer.echo(to_json([dict(dem_vs_compliance=dem.as_dict(),
+                                 compliance_vs_theory=disc.as_dict(),
+                                 contacts=dict(a_mid=cc.a_mid.tolist(), G=cc.g.tolist(),
+                                               G_loop=cc.g_loop.tolist()))
+                            for cc, dem, disc in out]))
+    else:
+        blocks = []
+        for cc, dem, disc in out:
+            ratio = cc.g_loop / cc.g
+            blocks.append(comparison_table(dem))
+            if disc.rows:
+                blocks.append(comparison_table(disc, dem_label="compl.", ref_label="theory"))
+            blocks.append(f"  G of the Sec. 3.2 loop / G of the compliance, per contact: "
+                          f"{ratio.min():.4f} to {ratio.max():.4f} ({len(ratio)} contacts)")
+        typer.echo("\n\n".join(blocks))
+    _check_tolerance([dem for _, dem, _ in out], tolerance)
+
+
+@app.command()
+def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
+                                           help="Optional figure name (ratio, crack, damage, "
+                                                "tip; all when omitted), then result files."),
+         out_dir: Path = typer.Option(Path("."), "-o", "--output-dir", help="Folder."),
+         fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
+         data: Optional[Path] = typer.Option(None, "--data", metavar="CSV",
+                                             help="Measured points N, a (SI) for `crack`.")):
+    """Draw the paper's figures (Fig. 6a ratio, 6b crack), the damage map and the tips."""
+    from demfat.plotting import FIGURES, make_figures, read_points
+
+    if fmt not in ("png", "pdf", "svg"):
+        _fail(f"--format: expected png, pdf or svg, got {fmt!r}")
+    figures = FIGURES
+    if items and items[0] in FIGURES + ("all",):
+        figures = FIGURES if items[0] == "all" else (items[0],)
+        items = items[1:]
+    if not items:
+        _fail("plot: no result file given")
+    written = _guard(lambda: make_figures(_open_all(items), figures, out_dir, fmt,
+                                          read_points(data) if data else None))
+    for path in written:
+        typer.echo(str(path))
+
+
+@app.command()
+def reproduce(target: str = typer.Argument(..., help="plate (Sec. 4.1)."),
+              out_dir: Path = typer.Option(Path("outputs/reproduce"), "-o", "--output-dir"),
+              jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="Parallel runs.")):
+    """Reproduce a section of the paper: runs, comparisons, figures and REPORT.md."""
+    if target != "plate":
+        _fail(f"reproduce: unknown target {target!r}; expected 'plate'")
+    from demfat.reproduce import reproduce_plate
+
+    _guard(lambda: reproduce_plate(out_dir, jobs, log=lambda m: typer.echo(m, err=True)))
+    typer.echo(str(out_dir / "REPORT.md"))
+
+
+@app.command()
+def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
+    """What a result holds: case, status, stop reason, solver, steps, final N and a."""
+    from demfat.results import open_result
+
+    r = _guard(lambda: open_result(result, require_complete=False))
+    a, h, la = r.attrs, r.history, r.lattice_attrs
+    rows = [("case", r.name), ("status", a.get("status")), ("stop reason", a.get("stop_reason")),
+            ("specimen", a.get("specimen")), ("solver", a.get("solver")),
+            ("scheme", a.get("scheme")),
+            ("lattice", f"{la.get('n_particles')} particles, {la.get('n_contacts')} contacts, "
+                        f"d = {la.get('diameter')} m"),
+            ("steps", len(h["N"])),
+            ("final N", f"{h['N'][-1]:.6g} cycles" if len(h["N"]) else "-"),
+            ("final a", f"{h['a'][-1]:.6g} m (a/b = {h['a_rel'][-1]:.4f})" if len(h["N"])
+             else "-"),
+            ("wall time", f"{a['wall_time']:.2f} s" if "wall_time" in a else "-"),
+            ("created", a.get("created")), ("demfat", a.get("demfat_version")),
+            ("format", f"{a.get('format')} v{a.get('format_version')}")]
+    for key, value in rows:
+        typer.echo(f"{key:<12} {value}")
+
+
+@app.command()
+def validate(case_file: Path = typer.Argument(..., metavar="CASE.toml")):
+    """Check a case file as `demfat run` does, without running it."""
+    from demfat.case import load_case
+
+    case = _guard(lambda: load_case(case_file))
+    sp, d = case.specimen, case.packing.diameter
+    n = round(sp.width / d) * round(sp.height / d)
+    typer.echo(f"{case_file}: ok ({case.case.name}: {sp.kind}, {n} particles, "
+               f"result {case.output_path})")
+
+
 def main():
     """Entry point of the `demfat` console script."""
     try:

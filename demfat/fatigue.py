@@ -232,6 +232,8 @@ class _Loop:
             self.n_cycles += dn_step
             self.steps += 1
             self.a_c[ends] = d
+            for k in np.flatnonzero(ends):
+                self.paths[k].append(int(self.tips[k]))
             a_rel = self.record(history, dn_step)
             if self.on_progress is not None and self.steps - last_report >= 200:
                 last_report = self.steps
@@ -249,8 +251,6 @@ class _Loop:
 
     def advance_tips(self, ends):
         """Break the tip contacts that reached D = 1 and start the next ones."""
-        for k in np.flatnonzero(ends):
-            self.paths[k].append(int(self.tips[k]))
         self.broken[ends] += 1
         self.a_c[ends] = 0.0
         self.solver.commit()

@@ -8,6 +8,8 @@ status "running" and the rows flushed so far.
 
 import datetime
 import os
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -128,12 +130,122 @@ class ResultWriter:
             self.tmp.unlink(missing_ok=True)
 
 
+@dataclass
+class Result:
+    """A results file read into memory: history arrays, attributes, case and lattice."""
+
+    path: Path
+    attrs: dict
+    history: dict
+    lattice: dict
+    lattice_attrs: dict
+    case_toml: str
+    resolved_toml: str
+    crack_paths: list
+
+    @property
+    def name(self) -> str:
+        return str(self.attrs.get("case_name", self.path.stem))
+
+    @property
+    def complete(self) -> bool:
+        return self.attrs.get("status") == "complete"
+
+
+def open_result(path, require_complete=True) -> Result:
+    """Read a demfat result; InputError (one line) for a missing, unreadable, foreign,
+    truncated or (when ``require_complete``) unfinished file."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such result file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, expected a result file (.h5)")
+    if not h5py.is_hdf5(path):
+        raise InputError(f"{path}: not an HDF5 file, so not a demfat result")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT:
+                raise InputError(f"{path}: not a demfat result (no format = '{FORMAT}' "
+                                 "attribute)")
+            version = int(f.attrs.get("format_version", -1))
+            if version != FORMAT_VERSION:
+                raise InputError(f"{path}: result format version {version}; this demfat reads "
+                                 f"version {FORMAT_VERSION}")
+            attrs = {k: _plain(v) for k, v in f.attrs.items()}
+            if require_complete and attrs.get("status") != "complete":
+                raise InputError(f"{path}: the run is not complete (status "
+                                 f"{attrs.get('status')!r}: {attrs.get('stop_reason', '')}); "
+                                 "rerun it, or read it with `demfat info`")
+            _check_layout(path, f)
+            history = {k: f["history"][k][()] for k in f["history"]}
+            lattice = {k: v[()] for k, v in f["lattice"].items() if isinstance(v, h5py.Dataset)}
+            paths = f["lattice"].get("crack_paths")
+            crack_paths = [paths[k][()] for k in sorted(paths, key=lambda s: int(s[3:]))] \
+                if paths is not None else []
+            return Result(path, attrs, history, lattice,
+                          {k: _plain(v) for k, v in f["lattice"].attrs.items()},
+                          f["input/case_toml"][()].decode(),
+                          f["input/resolved_toml"][()].decode(), crack_paths)
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"{path}: damaged or truncated result file ({_reason(exc)})") from None
+
+
+#: Datasets every result must hold besides the history (DESIGN: the results contract).
+_REQUIRED = ("input/case_toml", "input/resolved_toml", "lattice/positions", "lattice/radii",
+             "lattice/contacts", "lattice/normals", "lattice/initial_damage")
+
+
+def _check_layout(path, f):
+    for name in _REQUIRED + tuple(f"history/{k}" for k in HISTORY):
+        if name not in f:
+            raise InputError(f"{path}: damaged result file (/{name} is missing)")
+    lengths = {f["history"][k].shape[0] for k in HISTORY}
+    if len(lengths) != 1:
+        raise InputError(f"{path}: damaged result file (/history datasets have different "
+                         f"lengths {sorted(lengths)})")
+
+
+def _reason(exc):
+    """The informative part of an h5py error: the text in its last parentheses, if any."""
+    text = str(exc)
+    if "(" in text and text.endswith(")"):
+        text = text[text.rindex("(") + 1:-1]
+    return (text or type(exc).__name__)[:160]
+
+
+def _plain(value):
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def write_group(path, group: str, datasets: dict, attrs=None) -> None:
+    """Replace ``/group`` of a result atomically: copy, write, rename over the original.
+
+    ``datasets`` maps names to (array, units, description).
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + f".{group}.tmp")
+    shutil.copyfile(path, tmp)
+    try:
+        with h5py.File(tmp, "r+") as f:
+            if group in f:
+                del f[group]
+            g = f.create_group(group)
+            for name, (data, units, description) in datasets.items():
+                _dataset(g, name, data, units, description)
+            g.attrs.update(attrs or {})
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def read_history(path) -> dict:
-    """The /history datasets of a result as arrays, and the root attributes under 'attrs'."""
-    with h5py.File(path, "r") as f:
-        if f.attrs.get("format") != FORMAT:
-            raise InputError(f"{path}: not a demfat result file")
-        out = {k: f["history"][k][()] for k in f["history"]}
-        out["attrs"] = dict(f.attrs)
-        out["lattice_attrs"] = dict(f["lattice"].attrs)
-    return out
+    """The /history datasets of a result as arrays, with the root attributes under 'attrs'
+    and the /lattice attributes under 'lattice_attrs'."""
+    r = open_result(path, require_complete=False)
+    return dict(r.history, attrs=r.attrs, lattice_attrs=r.lattice_attrs)

@@ -1,0 +1,113 @@
+"""`demfat reproduce plate`: the paper's Sec. 4.1 from scratch, into one folder.
+
+Runs the three plates (in parallel processes when jobs > 1), compares each with the theory
+and with the lattice's compliance, draws the figures and writes REPORT.md.
+"""
+
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from demfat import __version__
+from demfat.compare import compare_compliance, compare_theory, result_case
+from demfat.errors import DemfatError
+from demfat.paper import PLATE_DIAMETERS_MM, plate_case_text
+from demfat.plotting import make_figures
+from demfat.report import comparison_table
+from demfat.results import open_result
+
+
+def _run(case_file: Path, out: Path):
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "demfat", "run", str(case_file), "-o",
+                           str(out), "--force", "--quiet"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise DemfatError(f"{case_file}: run failed: {proc.stderr.strip().splitlines()[-1:]}")
+    return time.perf_counter() - start
+
+
+def reproduce_plate(out_dir, jobs=2, log=print) -> Path:
+    """Run, compare and plot the three plates; returns the path of REPORT.md."""
+    out_dir = Path(out_dir)
+    (out_dir / "cases").mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    cases = []
+    for d in PLATE_DIAMETERS_MM:
+        f = out_dir / "cases" / f"plate_d{d}.toml"
+        f.write_text(plate_case_text(d))
+        cases.append((f, out_dir / f"plate_d{d}.h5"))
+    log(f"running {len(cases)} plates with {jobs} job(s) ...")
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        walls = list(pool.map(lambda c: _run(*c), cases))
+    results = [open_result(out) for _, out in cases]
+    theory = [compare_theory(r) for r in results]
+    compliance = [compare_compliance(r) for r in results]
+    results = [open_result(out) for _, out in cases]  # with /theory and /compliance
+    figures = make_figures(results, out_dir=out_dir / "figures")
+    total = time.perf_counter() - start
+    report = out_dir / "REPORT.md"
+    report.write_text(_report(results, theory, compliance, figures, walls, total, jobs, out_dir))
+    log(f"wrote {report} ({total:.1f} s)")
+    return report
+
+
+def _report(results, theory, compliance, figures, walls, total, jobs, out_dir):
+    case = result_case(results[0])
+    sp = case.specimen
+    lines = [
+        "# demfat: reproduction of Sec. 4.1 (double-edge-cracked plate)", "",
+        f"demfat {__version__}. Total wall time {total:.1f} s with {jobs} job(s).", "",
+        "## Case", "",
+        f"- plate 2b = {1e3 * sp.width:g} mm, h = {1e3 * sp.height:g} mm, w = {sp.thickness:g} m, "
+        f"a0 = {1e3 * sp.crack_length:g} mm (double edge crack)",
+        f"- E = {case.material.E / 1e9:g} GPa, k_n0 = k_s0 = {case.kn:.4g} N/m, "
+        f"sigma = {case.loading.sigma / 1e6:g} MPa",
+        f"- Paris law (Eq. 16): C = {case.paris.C:g}, M = {case.paris.M:g}, K_ref = "
+        f"{case.paris.K_ref:g} Pa m^0.5",
+        f"- Sec. 3.2 scheme '{case.fatigue.scheme}', D1 = {case.fatigue.D1:g}, step cap dD_max = "
+        f"{case.fatigue.dD_max:g}, stop at a/b = {case.fatigue.a_rel_max:g}",
+        "- case files: " + ", ".join(f"`cases/{r.name}.toml`" for r in results), "",
+        "## Runs", "",
+        "| case | d (mm) | particles | steps | final N | final a/b | status | wall (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r, wall in zip(results, walls):
+        la = r.lattice_attrs
+        lines.append(f"| {r.name} | {1e3 * la['diameter']:g} | {la['n_particles']} | "
+                     f"{r.attrs['steps']} | {r.attrs['final_N']:.6g} | "
+                     f"{r.attrs['final_a_rel']:.4f} | {r.attrs['status']} | {wall:.2f} |")
+    lines += ["", "## Error against the theory (Eq. 15-20)", "",
+              "dN/N = N_DEM / N_theory - 1 at the same a/b; the ratio is delta0/delta.", "",
+              "| case | a/b | N DEM | N theory | dN/N | ratio DEM | ratio theory | d ratio |",
+              "|---|---|---|---|---|---|---|---|"]
+    for comp in theory:
+        for row in comp.rows:
+            lines.append(f"| {comp.name} | {row.a_rel:.2f} | {row.n_dem:.6g} | "
+                         f"{row.n_ref:.6g} | {100 * row.dn_rel:+.2f}% | {row.ratio_dem:.4f} | "
+                         f"{row.ratio_ref:.4f} | {row.dratio:+.4f} |")
+    lines += ["", "## Where the gap comes from", "",
+              "The compliance prediction breaks the recorded crack path contact by contact (exact "
+              "solves) and integrates the Paris law over the lattice's own G(a). "
+              "DEM - compliance is the error of the Sec. 3.2 integration; compliance - theory "
+              "the error of the discretisation.", "",
+              "| case | a/b | DEM - theory | DEM - compliance | compliance - theory | "
+              "G loop / G compliance |", "|---|---|---|---|---|---|"]
+    for comp_t, (cc, dem, disc) in zip(theory, compliance):
+        g_ratio = cc.g_loop / cc.g
+        for row_t in comp_t.rows:
+            row_d = next((r for r in dem.rows if r.a_rel == row_t.a_rel), None)
+            row_c = next((r for r in disc.rows if r.a_rel == row_t.a_rel), None)
+            if row_d is None or row_c is None:
+                continue
+            lines.append(f"| {comp_t.name} | {row_t.a_rel:.2f} | {100 * row_t.dn_rel:+.2f}% | "
+                         f"{100 * row_d.dn_rel:+.2f}% | {100 * row_c.dn_rel:+.2f}% | "
+                         f"{g_ratio.min():.4f} - {g_ratio.max():.4f} |")
+    lines += ["", "## Figures", ""]
+    for f in figures:
+        lines += [f"![{f.stem}](figures/{f.name})", ""]
+    lines += ["## Comparison tables", "", "```"]
+    lines += [comparison_table(c) for c in theory]
+    lines += ["```", ""]
+    return "\n".join(lines)
