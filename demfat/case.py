@@ -85,15 +85,28 @@ class LoadingSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class FatigueSpec:
-    scheme: str = param("integration scheme of Sec. 3.2", default="paper", kind=str,
-                        choices=("paper",))
+    scheme: str = param("integration of Sec. 3.2: 'consistent' (Eq. 13 exactly, G corrected) "
+                        "or 'paper' (Eq. 14 increments, as written)", default="consistent",
+                        kind=str, choices=("consistent", "paper"))
+    step_control: str = param("'adaptive' (local error below rtol, steps at most dD_max) or "
+                              "'fixed' (every step dD = dD_max)", default="adaptive", kind=str,
+                              choices=("adaptive", "fixed"))
+    rtol: float = param("adaptive step control: relative local error per step", default=1e-3,
+                        gt=0, le=0.5)
+    dD_max: float | None = param("largest damage increment of a tip per step (default 0.2 "
+                                 "adaptive, 1e-3 fixed)", default=None, gt=0, le=1)
     D1: float = param("damage imposed to start each tip contact (Sec. 3.2)", default=1e-4,
                       gt=0, lt=1)
-    dD_max: float = param("step control: largest damage increment of a tip per step",
-                          default=1e-3, gt=0, le=1)
     a_rel_max: float = param("stop when a/b reaches this", default=0.8, gt=0, lt=1)
     N_max: float = param("stop when N reaches this", "cycles", default=math.inf, gt=0)
     max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0)
+
+    @property
+    def step_cap(self) -> float:
+        """dD_max with its default: 0.2 for adaptive control, 1e-3 for fixed steps."""
+        if self.dD_max is not None:
+            return self.dD_max
+        return 0.2 if self.step_control == "adaptive" else 1e-3
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -155,6 +168,8 @@ class Case:
                 value = getattr(getattr(self, name), f.name)
                 if name == "material" and value is None:
                     value = self.kn if f.name == "kn" else self.ks
+                if name == "fatigue" and f.name == "dD_max":
+                    value = self.fatigue.step_cap
                 if name == "output" and f.name == "path" and not value:
                     value = str(self.output_path)
                 section[f.name] = value

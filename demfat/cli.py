@@ -81,12 +81,12 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         force: bool = typer.Option(False, "--force", help="Overwrite an existing result."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary.")):
     """Run the fatigue simulation of a case and write its HDF5 history."""
-    from demfat.case import load_case
-    from demfat.simulation import run_case
-
     try:
-        case = load_case(case_file)
         signal.signal(signal.SIGTERM, _terminate)
+        from demfat.case import load_case
+        from demfat.simulation import run_case
+
+        case = load_case(case_file)
         sp = case.specimen
         if quiet:
             summary = run_case(case, output, force)

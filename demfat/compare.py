@@ -13,13 +13,12 @@ alone, compliance - theory the error of the discretisation.
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
 
 from demfat.case import parse_case
 from demfat.compliance import break_sequence
 from demfat.errors import InputError
 from demfat.results import Result, write_group
-from demfat.theory import plate_k, plate_theory
+from demfat.theory import plate_theory
 
 #: Crack lengths a/b of the comparison tables.
 A_REL_GRID = np.round(np.arange(0.3, 0.951, 0.1), 10)
@@ -137,8 +136,8 @@ class ComplianceCurve:
     g_loop: np.ndarray  #: the Sec. 3.2 loop's G of the same contacts (a_c-weighted mean)
     a_break: np.ndarray  #: crack length before the first break and after each, m
     ratio_break: np.ndarray  #: delta0/delta at a_break
-    a: np.ndarray  #: fine grid of crack length, m
-    n_cycles: np.ndarray  #: N(a) from the Paris law over G(a)
+    a: np.ndarray  #: crack length at the contact boundaries, m
+    n_cycles: np.ndarray  #: N(a) from the Paris law over the per-contact G (linear between)
     ref_length: float
 
     def n_at(self, a_rel):
@@ -180,15 +179,15 @@ def compliance_curve(result: Result) -> ComplianceCurve:
     curve = break_sequence(solver, specimen, paths)
     d, b = specimen.diameter, specimen.ref_length
     pa, e = case.paris, case.material.E
-    # Paris law (Eq. 16) over G(a), G linear between contact midpoints.
-    a = np.linspace(specimen.a0, specimen.a0 + n * d, 40 * n + 1)
-    g = np.interp(a, curve.a_mid, curve.g)
-    rate = pa.C * (g * e / pa.K_ref**2) ** (pa.M / 2)
-    n_cycles = cumulative_simpson(1.0 / rate, x=a, initial=0.0)
-    dbar0 = result.lattice_attrs["delta_bar_intact"]
+    # Paris law (Eq. 16) over the lattice: while contact j breaks its G is constant (the
+    # energy released is linear in a_c, Eq. 10-12 with the contact's constant p), so the crack
+    # crosses it in d / (C (sqrt(G_j E)/K_ref)^M) cycles, at a constant rate.
+    rate = pa.C * (curve.g * e / pa.K_ref**2) ** (pa.M / 2)
     a_break = specimen.a0 + d * np.arange(0, n + 1)
+    n_cycles = np.concatenate([[0.0], np.cumsum(d / rate)])
+    dbar0 = result.lattice_attrs["delta_bar_intact"]
     return ComplianceCurve(curve.a_mid, curve.g, _loop_g(result, paths[0]), a_break,
-                           dbar0 / curve.delta_bar, a, n_cycles, b)
+                           dbar0 / curve.delta_bar, a_break, n_cycles, b)
 
 
 def compare_compliance(result: Result, write=True):
@@ -210,15 +209,11 @@ def compare_compliance(result: Result, write=True):
             "G": (cc.g, "J/m^2", "energy release rate per tip from the compliance jump"),
             "G_loop": (cc.g_loop, "J/m^2", "Sec. 3.2 loop's G of the same contact "
                                            "(a_c-weighted mean, tip 0)"),
-            "a": (cc.a, "m", "crack length"),
-            "N": (cc.n_cycles, "cycles", "N(a): Paris law (Eq. 16) over the lattice G(a)"),
+            "a": (cc.a, "m", "crack length at the contact boundaries"),
+            "N": (cc.n_cycles, "cycles", "N(a): Paris law (Eq. 16), each contact crossed at "
+                                         "its own constant G"),
             "a_break": (cc.a_break, "m", "crack length before the first and after each break"),
             "delta_ratio": (cc.ratio_break, "1", "delta0/delta at a_break"),
         }, attrs=dict(method="contacts of the recorded path broken one by one, exact solves"))
     return cc, dem, disc
 
-
-def plate_g_theory(a, result: Result):
-    """K^2/E (Eq. 17) of a plate result at crack lengths a, J/m^2."""
-    case = result_case(result)
-    return plate_k(a, case.specimen.width / 2, case.loading.sigma) ** 2 / case.material.E

@@ -143,8 +143,10 @@ def resultant_stiffness(kn0, ks0, theta):
 def tip_state(dn, ds, kn0, ks0, damage):
     """Resultant force F (N), projected displacement delta (m) and k_0 (N/m) of tip contacts.
 
-    Chains Eq. 1-2, 3-5 and 7 for the contacts whose relative displacements are given.
+    Chains Eq. 1-2, 3-5 and 7. theta is taken from the intact force components
+    (k_n0 delta_n, k_s0 delta_s): the same angle as Eq. 4 for D < 1, where (1 - D) cancels, and
+    still defined for a broken contact (D = 1, F = 0), whose delta is then its opening.
     """
-    fn, fs = contact_forces(dn, ds, kn0, ks0, damage)
-    force, theta, delta = resultant(fn, fs, dn, ds)
-    return force, delta, resultant_stiffness(kn0, ks0, theta)
+    fn0, fs0 = contact_forces(dn, ds, kn0, ks0, np.zeros_like(damage))
+    force0, theta, delta = resultant(fn0, fs0, dn, ds)
+    return (1.0 - damage) * force0, delta, resultant_stiffness(kn0, ks0, theta)

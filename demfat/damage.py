@@ -79,11 +79,13 @@ def paper_rates(delta_prev, force_prev, delta, force, k0, da_c, a_c, stale, p_la
 
 @njit(**JIT)
 def paper_step(delta_prev, force_prev, delta, force, k0, da_c, a_c, damage, stale, p_last,
-               g_last, thickness, diameter, modulus, c, m, k_ref, dd_max, dn_limit):
+               g_last, thickness, diameter, modulus, c, m, k_ref, dd_max, dn_limit, rtol):
     """One step of Sec. 3.2 (a)-(f) for every tip.
 
     Rates from ``paper_rates``; the cycle increment dN is the largest with dD <= ``dd_max``
-    for every tip, D <= 1 for every tip and dN <= ``dn_limit``. Returns dN, p, G, the new
+    for every tip, D <= 1 for every tip and dN <= ``dn_limit``. With ``rtol`` > 0 it is also
+    small enough that the first-order increment Eq. 14 differs from the exact Eq. 13 by at most
+    rtol (relative): |D''/(2D')| da_c/d = p dx / (1 + p x) <= rtol. Returns dN, p, G, the new
     damage and the crack extensions da_c of the step. dN is NaN when a tip has no positive
     damage rate (its contact is not opening).
     """
@@ -96,15 +98,74 @@ def paper_step(delta_prev, force_prev, delta, force, k0, da_c, a_c, damage, stal
         if not (rate_d[i] > 0.0 and rate_d[i] < np.inf):
             return np.nan, p, g, damage.copy(), np.zeros(n)
         dn = min(dn, dd_max / rate_d[i], (1.0 - damage[i]) / rate_d[i])
+        if rtol > 0.0 and p[i] > 0.0:
+            dx = rtol * (1.0 + p[i] * a_c[i] / diameter) / p[i]
+            dn = min(dn, diameter * dx / rate_a[i])
     return dn, p, g, damage + rate_d * dn, rate_a * dn
+
+
+@njit(**JIT)
+def exact_damage(damage0, a_c0, a_c, p, diameter):
+    """Damage after the crack extension a_c0 -> a_c with p held constant: the exact solution
+    of Eq. 14 through (a_c0, D0), i.e. Eq. 13 shifted, D = D0 + D13(a_c) - D13(a_c0)."""
+    return damage0 + damage_from_crack(a_c / diameter, p) - damage_from_crack(a_c0 / diameter, p)
+
+
+@njit(**JIT)
+def exact_extension(damage0, a_c0, damage, p, diameter):
+    """Inverse of ``exact_damage``: the a_c at which the damage reaches ``damage`` (Eq. 12)."""
+    target = damage - damage0 + damage_from_crack(a_c0 / diameter, p)
+    return diameter * crack_from_damage(target, p)
+
+
+@njit(**JIT)
+def consistent_limits(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_max):
+    """Largest cycle increment of every tip for the consistent scheme: dD <= dd_max and the
+    landing on D = 1, both through the exact Eq. 13 relation. Returns (dN_cap, dN_land)."""
+    n = len(a_c)
+    cap = np.empty(n)
+    land = np.empty(n)
+    for i in range(n):
+        rate = paris_rate(g[i], modulus, c, m, k_ref)
+        if not (rate > 0.0 and rate < np.inf and p[i] > -1.0):
+            cap[i] = np.nan
+            land[i] = np.nan
+            continue
+        to_one = exact_extension(damage[i], a_c[i], 1.0, p[i], diameter) - a_c[i]
+        to_cap = exact_extension(damage[i], a_c[i], min(damage[i] + dd_max, 1.0), p[i],
+                                 diameter) - a_c[i]
+        land[i] = to_one / rate
+        cap[i] = to_cap / rate
+    return cap, land
+
+
+@njit(**JIT)
+def consistent_increment(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_max, dn_limit):
+    """Crack extension and damage of every tip over one cycle increment, consistent scheme.
+
+    dN is the largest increment <= ``dn_limit`` with no tip's dD above ``dd_max`` and none
+    past D = 1; da_c = C (sqrt(G E)/K_ref)^M dN (Eq. 16) and D from the exact solution of
+    Eq. 14 with p held (``exact_damage``). Returns dN (NaN if a tip has no positive rate), the
+    new damage, da_c and the tips that land on D = 1.
+    """
+    cap, land = consistent_limits(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_max)
+    n = len(a_c)
+    dn = dn_limit
+    for i in range(n):
+        if not (cap[i] >= 0.0):
+            return np.nan, damage.copy(), np.zeros(n), np.zeros(n, np.bool_)
+        dn = min(dn, cap[i], land[i])
+    da_c = np.empty(n)
+    d_new = np.empty(n)
+    lands = np.zeros(n, np.bool_)
+    for i in range(n):
+        da_c[i] = paris_rate(g[i], modulus, c, m, k_ref) * dn
+        d_new[i] = exact_damage(damage[i], a_c[i], a_c[i] + da_c[i], p[i], diameter)
+        lands[i] = land[i] <= dn * (1.0 + 1e-12)
+    return dn, d_new, da_c, lands
 
 
 def first_extension(damage1, p, diameter):
     """Sec. 3.2 initialisation: a_c1 = d D_1 / (1 + p (1 - D_1)) from Eq. 12, m."""
     return diameter * crack_from_damage(np.asarray(damage1, float), np.asarray(p, float))
 
-
-__all__ = [
-    "crack_from_damage", "damage_from_crack", "damage_per_crack", "paris_rate",
-    "force_release", "released_energy", "paper_rates", "paper_step", "first_extension",
-]

@@ -13,6 +13,29 @@ A contact starts (Sec. 3.2) by recording (delta_0, F_0) at D = 0, imposing D_1, 
 taking p from the two points and a_c1 from Eq. 12. When D reaches 1 the contact is broken, the
 crack gains one diameter, and the next tip is the intact contact of largest tensile normal force
 within 4 d of the old tip. The crack length of a tip is a = a0 + (contacts broken) d + a_c.
+
+Two schemes integrate this (``[fatigue] scheme``):
+
+"paper" is (a)-(g) as written: dD = da_c (1 + p) / (d (1 + p a_c/d)^2) (Eq. 14). D(a_c) is
+concave, so the first-order increment over-predicts dD for the Paris da_c; U_c, and with it the
+next G = U_c / (w da_c), are then too large and the crack runs fast, by an error of first order
+in the step.
+
+"consistent" removes that error. When only tip contacts change, the rest of the lattice acts
+on a tip contact as one linear spring, so p is constant inside the contact (tested), and the
+exact solution of Eq. 14 through the current state (a_c,i, D_i) is Eq. 13 shifted,
+
+    D = D_i + D13(a_c) - D13(a_c,i),    D13(a_c) = 1 - (1 - a_c/d) / (1 + p a_c/d).
+
+Along it the contact's point moves on the line of slope -k0/p of Eq. 11 and releases
+U_c = (k0/2) dD delta_a delta_b between two states (Eq. 6 and the triangle of Sec. 3.2 b);
+divided by w da_c from the exact relation this is G = k0 delta_0^2 (1 + p) / (2 w d) for every
+step, the contact's compliance G (Eq. 9-12). Each step therefore (i) advances a_c by
+C (sqrt(G E)/K_ref)^M dN (Eq. 16) with the current p and G, (ii) sets D from the shifted
+Eq. 13, (iii) solves, and (iv) takes the step's own secant p and G from the two points
+(Sec. 3.2 a-c); if they differ from the values used by more than ``rtol`` the step is repeated
+with them (a predictor-corrector, which accounts for p and G drifting when several tips
+interact). With adaptive control the next dN grows or shrinks with the predictor's error.
 """
 
 import time
@@ -21,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from demfat.contact import contact_displacements, tip_state
-from demfat.damage import first_extension, paper_step
+from demfat.damage import consistent_increment, first_extension, paper_step
 from demfat.errors import SingularStiffness
 
 #: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
@@ -55,7 +78,10 @@ class FatigueSettings:
     paris_m: float  #: M
     k_ref: float  #: K_ref, Pa m^0.5
     d1: float = 1e-4
-    dD_max: float = 1e-3
+    dD_max: float = 0.2
+    scheme: str = "consistent"  #: "consistent" or "paper" (Sec. 3.2 as written)
+    step_control: str = "adaptive"  #: "adaptive" (local error <= rtol) or "fixed" (dD_max)
+    rtol: float = 1e-3
     a_rel_max: float = 0.8
     n_max: float = float("inf")
     max_steps: int = 10_000_000
@@ -72,6 +98,7 @@ class FatigueOutcome:
     a_rel: float
     damage: np.ndarray
     crack_paths: list = field(default_factory=list)  #: broken contacts of each tip, in order
+    contact_steps: list = field(default_factory=list)  #: steps spent on each broken contact
     wall_time: float = 0.0
 
 
@@ -121,7 +148,7 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
         history.flush()
     return FatigueOutcome(status, reason, loop.steps, loop.n_cycles, loop.a_rel(),
                           solver.damage(), [list(p) for p in loop.paths],
-                          time.perf_counter() - start)
+                          [list(c) for c in loop.contact_steps], time.perf_counter() - start)
 
 
 class _FinalFracture(Exception):
@@ -145,6 +172,12 @@ class _Loop:
         self.stale = np.zeros(n, np.bool_)
         self.n_cycles, self.steps = 0.0, 0
         self.paths = [[] for _ in range(n)]
+        self.contact_steps = [[] for _ in range(n)]
+        self.steps_here = np.zeros(n, np.int64)  # steps on the current contact of each tip
+        self.dn_next = np.inf  # adaptive step of the consistent scheme
+        self.fresh = np.zeros(n, np.bool_)  # tips on their first step of a contact
+        self.p_init, self.g_init = np.full(n, np.nan), np.full(n, np.nan)
+        self.p_secant, self.g_secant = np.full(n, np.nan), np.full(n, np.nan)
         self.points = specimen.packing.contact_points
 
     def a_tip(self):
@@ -181,9 +214,78 @@ class _Loop:
         p1 = -k0[new] * (delta[new] - delta0) / (force[new] - force0)
         self.a_c[new] = first_extension(self.s.d1, p1, self.sp.diameter)
         self.da_c[new] = self.a_c[new]
+        # The same first G as Sec. 3.2 (a)-(c) will compute from these two points.
+        self.fresh[new] = True
+        self.p_init[new] = p1
+        self.g_init[new] = 0.5 * np.abs(delta0 * force[new] - delta[new] * force0) / (
+            self.sp.thickness * self.a_c[new])
         self.prev_delta[new], self.prev_force[new] = delta0, force0
         self.stale = ~new  # the other tips moved without a change of their own damage
         self.delta, self.force, self.k0 = delta, force, k0
+
+    def paper_step(self):
+        """Sec. 3.2 (a)-(f) as written: explicit rates, Eq. 14 increment."""
+        s, d, w = self.s, self.sp.diameter, self.sp.thickness
+        rtol = s.rtol if s.step_control == "adaptive" else 0.0
+        out = paper_step(self.prev_delta, self.prev_force, self.delta, self.force, self.k0,
+                         self.da_c, self.a_c, self.D, self.stale, self.p, self.g, w, d,
+                         s.modulus, s.paris_c, s.paris_m, s.k_ref, s.dD_max,
+                         s.n_max - self.n_cycles, rtol)
+        if not out[0] >= 0:
+            raise _FinalFracture(self.unstable_reason(out[1], out[2]))
+        return out
+
+    def consistent_step(self):
+        """One step of the consistent scheme (module docstring); leaves the solved state in
+        ``self.force_new``."""
+        s, d, w = self.s, self.sp.diameter, self.sp.thickness
+        p_use, g_use = self.p_estimate(), self.g_estimate()
+        dn_target = min(self.dn_next, s.n_max - self.n_cycles)
+        last_err = np.inf
+        for attempt in range(12):
+            dn, d_new, da_c, lands = consistent_increment(
+                self.a_c, self.D, p_use, g_use, d, s.modulus, s.paris_c, s.paris_m, s.k_ref,
+                s.dD_max, dn_target)
+            if not dn >= 0:
+                raise _FinalFracture(self.unstable_reason(p_use, g_use))
+            d_new[lands] = 1.0
+            self.solver.set_damage(self.tips, d_new)
+            force, delta, k0 = self.measure_at(d_new)
+            p_new = -k0 * (delta - self.delta) / (force - self.force)  # Sec. 3.2 (a)
+            g_new = 0.5 * np.abs(self.delta * force - delta * self.force) / (w * da_c)  # (b), (c)
+            err = max(np.max(np.abs(g_new - g_use) / g_use),
+                      np.max(np.abs(p_new - p_use) / (1.0 + np.abs(p_use))))
+            if not np.isfinite(err) or np.any(p_new <= -1.0):
+                raise _FinalFracture(self.unstable_reason(p_new, g_new))
+            if attempt == 0:
+                first_err = err
+            if err <= s.rtol:
+                break
+            diverging = err > last_err
+            if diverging or (attempt % 4 == 3 and s.step_control == "adaptive"):
+                dn_target = 0.5 * dn  # the secant values do not settle: a smaller step
+            elif attempt % 4 == 3:
+                break  # fixed steps: accept the converged-as-far-as-it-goes corrector
+            last_err = err
+            p_use, g_use = p_new, g_new  # corrector: the step's own secant p and G
+        self.force_new = (force, delta, k0)
+        growth = 2.0 if first_err < 1e-3 * s.rtol else min(2.0, max(0.2, 0.9 * s.rtol / first_err))
+        self.dn_next = dn * growth if s.step_control == "adaptive" else np.inf
+        self.p_secant, self.g_secant = p_new, g_new
+        self.fresh[:] = False
+        return dn, p_use, g_use, d_new, da_c
+
+    def p_estimate(self):
+        """p for the next step: the last step's secant value (the init value on a new contact)."""
+        return np.where(self.fresh, self.p_init, self.p_secant)
+
+    def g_estimate(self):
+        return np.where(self.fresh, self.g_init, self.g_secant)
+
+    def measure_at(self, damage):
+        t = self.tips
+        dn, ds = self.solver.contact_displacements(t)
+        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t], damage)
 
     def unstable_reason(self, p, g):
         bad = np.flatnonzero(~(np.isfinite(p) & np.isfinite(g) & (g > 0) & (p > -1)))
@@ -212,28 +314,31 @@ class _Loop:
         self.start(np.ones(len(self.tips), np.bool_))
         last_report = 0
         while True:
-            dn_step, p, g, d_new, da_c = paper_step(
-                self.prev_delta, self.prev_force, self.delta, self.force, self.k0, self.da_c,
-                self.a_c, self.D, self.stale, self.p, self.g, w, d, s.modulus, s.paris_c,
-                s.paris_m, s.k_ref, s.dD_max, s.n_max - self.n_cycles)
-            if not dn_step >= 0:
-                raise _FinalFracture(self.unstable_reason(p, g))
+            if s.scheme == "consistent":
+                dn_step, p, g, d_new, da_c = self.consistent_step()
+            else:
+                dn_step, p, g, d_new, da_c = self.paper_step()
             ends = 1.0 - d_new <= BREAK_TOLERANCE
             d_new[ends] = 1.0
             self.da_c = da_c
             self.a_c = self.a_c + self.da_c
             self.D = d_new
-            self.solver.set_damage(self.tips, d_new)
-            force, delta, k0 = self.measure()
+            if s.scheme != "consistent" or ends.any():
+                self.solver.set_damage(self.tips, d_new)
+                self.force_new = self.measure()
+            force, delta, k0 = self.force_new
             self.prev_delta, self.prev_force = self.delta, self.force
             self.delta, self.force, self.k0 = delta, force, k0
             self.stale[:] = False
             self.p, self.g = p, g
+            self.steps_here += 1
             self.n_cycles += dn_step
             self.steps += 1
             self.a_c[ends] = d
             for k in np.flatnonzero(ends):
                 self.paths[k].append(int(self.tips[k]))
+                self.contact_steps[k].append(int(self.steps_here[k]))
+            self.steps_here[ends] = 0
             a_rel = self.record(history, dn_step)
             if self.on_progress is not None and self.steps - last_report >= 200:
                 last_report = self.steps

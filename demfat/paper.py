@@ -23,7 +23,8 @@ def plate_case(diameter_mm: int) -> dict:
         "material": {"E": 10e9},
         "paris": {"C": 1e-12, "M": 1.25},
         "loading": {"sigma": 1e6},
-        "fatigue": {"scheme": "paper", "D1": 1e-4, "dD_max": 1e-3, "a_rel_max": 0.8},
+        "fatigue": {"scheme": "paper", "step_control": "fixed", "dD_max": 1e-3, "D1": 1e-4,
+                    "a_rel_max": 0.8},
         "solver": {"kind": "implicit"},
     }
 

@@ -107,7 +107,8 @@ class ResultWriter:
             ds[start:] = values
         self.file.flush()
 
-    def finish(self, status, stop_reason, damage=None, crack_paths=(), **attrs):
+    def finish(self, status, stop_reason, damage=None, crack_paths=(), contact_steps=(),
+               **attrs):
         """Write the final state, close, and move the file to its final name."""
         f = self.file
         if damage is not None:
@@ -117,6 +118,9 @@ class ResultWriter:
         for k, path in enumerate(crack_paths):
             _dataset(paths, f"tip{k}", np.asarray(path, np.int64), "index",
                      f"contacts broken by tip {k}, in order")
+        for k, steps in enumerate(contact_steps):
+            _dataset(paths, f"steps_tip{k}", np.asarray(steps, np.int64), "steps",
+                     f"fatigue steps spent on each contact broken by tip {k}")
         f.attrs.update(status=status, stop_reason=stop_reason, steps=len(f["history/N"]),
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(), **attrs)
         f.close()
@@ -180,8 +184,10 @@ def open_result(path, require_complete=True) -> Result:
             history = {k: f["history"][k][()] for k in f["history"]}
             lattice = {k: v[()] for k, v in f["lattice"].items() if isinstance(v, h5py.Dataset)}
             paths = f["lattice"].get("crack_paths")
-            crack_paths = [paths[k][()] for k in sorted(paths, key=lambda s: int(s[3:]))] \
-                if paths is not None else []
+            names = list(paths.keys()) if paths is not None else []
+            tips = sorted((k for k in names if k.startswith("tip")),
+                          key=lambda s: int(s[3:]))
+            crack_paths = [paths[k][()] for k in tips]
             return Result(path, attrs, history, lattice,
                           {k: _plain(v) for k, v in f["lattice"].attrs.items()},
                           f["input/case_toml"][()].decode(),

@@ -43,8 +43,9 @@ def build_specimen(case: Case) -> Specimen:
 def fatigue_settings(case: Case) -> FatigueSettings:
     fa, pa = case.fatigue, case.paris
     return FatigueSettings(modulus=case.material.E, paris_c=pa.C, paris_m=pa.M, k_ref=pa.K_ref,
-                           d1=fa.D1, dD_max=fa.dD_max, a_rel_max=fa.a_rel_max, n_max=fa.N_max,
-                           max_steps=fa.max_steps)
+                           d1=fa.D1, dD_max=fa.step_cap, scheme=fa.scheme,
+                           step_control=fa.step_control, rtol=fa.rtol, a_rel_max=fa.a_rel_max,
+                           n_max=fa.N_max, max_steps=fa.max_steps)
 
 
 def intact_delta_bar(solver, specimen) -> float:
@@ -81,18 +82,23 @@ def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSumma
         writer.set_lattice_attrs(delta_bar_intact=dbar0)
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress)
-    except SingularStiffness as exc:
+    except (SingularStiffness, KeyboardInterrupt) as exc:
         wall = time.perf_counter() - start
-        writer.finish("failed", str(exc), wall_time=wall)
-        return RunSummary(case.case.name, path, "failed", str(exc), 0, 0.0, float("nan"),
+        status, reason = ("failed", str(exc)) if isinstance(exc, SingularStiffness) else (
+            "interrupted", "interrupted by the user before the first step")
+        writer.finish(status, reason, wall_time=wall)
+        return RunSummary(case.case.name, path, status, reason, 0, 0.0, float("nan"),
                           float("nan"), float("nan"), specimen.packing.n_particles,
                           specimen.packing.n_contacts, case.solver.kind, wall)
     except BaseException:
         writer.discard()
         raise
     wall = time.perf_counter() - start
+    per_contact = [n for tip in outcome.contact_steps for n in tip]
     writer.finish(outcome.status, outcome.stop_reason, outcome.damage, outcome.crack_paths,
-                  wall_time=wall, final_N=outcome.n_cycles, final_a_rel=outcome.a_rel)
+                  outcome.contact_steps, wall_time=wall, final_N=outcome.n_cycles,
+                  final_a_rel=outcome.a_rel,
+                  steps_per_contact=float(np.mean(per_contact)) if per_contact else np.nan)
     return RunSummary(case.case.name, path, outcome.status, outcome.stop_reason, outcome.steps,
                       outcome.n_cycles, outcome.a_rel, float(last.get("first_ratio", np.nan)),
                       float(last.get("delta_ratio", np.nan)), specimen.packing.n_particles,

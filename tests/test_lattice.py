@@ -83,3 +83,32 @@ def test_patch_pure_shear_modulus_is_half_e():
     gamma = ((u[index[-1], 0].mean() - u[index[0], 0].mean()) / (7 * d)
              + (u[index[:, -1], 1].mean() - u[index[:, 0], 1].mean()) / (11 * d))
     assert rel(tau / gamma, (k / w) / 2) < 1e-9
+
+
+def test_full_field_and_low_rank_paths_agree_with_rotation(plate_factory):
+    """Regression: displacement() returned theta scaled by r^2 instead of 1. On an asymmetric
+    crack (a rigid rotation in the solution, shear in the contacts) the three routes to contact
+    displacements must agree: full field, low-rank update, fresh factorisation."""
+    import dataclasses
+
+    sp = plate_factory(4e-3)
+    right = sp.crack_lines[1]
+    damage0 = sp.damage0.copy()
+    damage0[right[2]] = 0.0  # right crack one contact shorter than the left one
+    sp = dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]))
+    probe = np.concatenate([sp.tips, np.arange(0, sp.packing.n_contacts, 97)])
+    solver = ImplicitSolver.for_specimen(sp)
+    solver.set_damage(sp.tips, 0.3)
+    dn_low, ds_low = solver.contact_displacements(sp.tips)
+    dn_full, ds_full = solver.contact_displacements(probe)
+    damage = damage0.copy()
+    damage[sp.tips] = 0.3
+    fresh = ImplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
+                           damage)
+    dn_ref, ds_ref = fresh.contact_displacements(probe)
+    scale = np.abs(dn_ref).max()
+    assert np.abs(ds_ref).max() > 1e-3 * scale  # the test has shear to get right
+    np.testing.assert_allclose(dn_full, dn_ref, atol=1e-9 * scale)
+    np.testing.assert_allclose(ds_full, ds_ref, atol=1e-9 * scale)
+    np.testing.assert_allclose(np.r_[dn_low, ds_low], np.r_[dn_ref[:2], ds_ref[:2]],
+                               atol=1e-9 * scale)

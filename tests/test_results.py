@@ -55,7 +55,8 @@ def test_layout_and_units(smoke):
     assert given == (CASES / "smoke.toml").read_text()
     assert resolved == load_case(CASES / "smoke.toml").resolved()
     assert resolved["material"]["kn"] == 10e9 * 1.0  # default E * thickness
-    assert resolved["fatigue"]["dD_max"] == 1e-3 and resolved["fatigue"]["D1"] == 1e-4
+    assert resolved["fatigue"]["scheme"] == "consistent"
+    assert resolved["fatigue"]["dD_max"] == 0.2 and resolved["fatigue"]["D1"] == 1e-4
 
 
 def test_history_content(smoke):
@@ -116,7 +117,8 @@ def test_sigint_from_the_shell(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     h = history(out)
-    assert h["attrs"]["status"] == "interrupted" and len(h["N"]) >= 1
+    assert h["attrs"]["status"] == "interrupted" and "interrupted by the user" in (
+        h["attrs"]["stop_reason"])
     assert not partial.exists()
 
 

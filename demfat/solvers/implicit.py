@@ -39,7 +39,9 @@ class ImplicitSolver:
         self._ks = np.asarray(ks, float)
         n_p = packing.n_particles
         radii = packing.radii
-        scale = np.column_stack([np.ones(n_p), np.ones(n_p), 1.0 / radii]).ravel()  # theta = phi / r
+        # scale = d(physical dof)/d(solver dof): 1 for u_x, u_y and 1/r for theta = phi / r;
+        # generalised forces are physical ones times scale (M -> M / r).
+        scale = np.column_stack([np.ones(n_p), np.ones(n_p), 1.0 / radii]).ravel()
         fixed = np.zeros(3 * n_p, bool)
         fixed[3 * constraints[:, 0] + constraints[:, 1]] = True
         self._free = np.flatnonzero(~fixed)
@@ -254,7 +256,7 @@ class ImplicitSolver:
     def displacement(self):
         x = np.zeros(3 * self._packing.n_particles)
         x[self._free] = self._reduced_solution()
-        return (x / self._scale).reshape(-1, 3)
+        return (x * self._scale).reshape(-1, 3)  # theta = phi / r
 
     def reactions(self):
         """Support reactions K u - f at the constrained dofs (N, N, N m); zero when the

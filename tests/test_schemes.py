@@ -1,0 +1,98 @@
+"""Integration schemes of Sec. 3.2: "consistent" against "paper", against the lattice's own LEFM.
+
+The reference is `demfat compare compliance`: the run's crack path broken contact by contact
+with exact solves, each contact crossed at its own constant G (the model's exact fatigue life).
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import CASES, run_cli
+from demfat.compare import compare_compliance
+from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.results import open_result
+from demfat.solvers.implicit import ImplicitSolver
+
+PAPER_LINES = ('scheme = "paper"          # Sec. 3.2 as written, for the reproduction\n'
+               'step_control = "fixed"    # every step dD = dD_max\n'
+               "D1 = 1e-4\ndD_max = 1e-3\n")
+
+
+def _plate_case(tmp_path, name, extra=""):
+    text = (CASES / "plate_d2.toml").read_text()
+    assert PAPER_LINES in text
+    text = text.replace(PAPER_LINES, extra).replace('name = "plate_d2"', f'name = "{name}"')
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _run(tmp_path, case):
+    out = tmp_path / (case.stem + ".h5")
+    proc = run_cli("run", case, "-o", out, "-q")
+    assert proc.returncode == 0, proc.stderr
+    return open_result(out)
+
+
+def test_consistent_matches_compliance_in_few_steps(tmp_path):
+    """Default scheme (consistent, adaptive): N at a/b = 0.5, 0.8 within 1 % of the model's
+    own LEFM with at most 10 steps per contact."""
+    result = _run(tmp_path, _plate_case(tmp_path, "consistent_d2"))
+    assert result.attrs["steps_per_contact"] <= 10
+    _, dem, _ = compare_compliance(result, write=False)
+    for row in dem.rows:
+        if row.a_rel in (0.5, 0.8):
+            assert abs(row.dn_rel) < 0.01, row
+    assert max(abs(r.dn_rel) for r in dem.rows) < 1e-3  # in fact exact to 0.1 %
+
+
+def test_consistent_with_a_steep_paris_law(tmp_path):
+    """M = 9.27 (the beam's exponent): within 2 % of the compliance at <= 20 steps/contact."""
+    case = _plate_case(tmp_path, "steep", "")
+    text = case.read_text().replace("C = 1e-12", "C = 1e-5").replace(
+        "M = 1.25", "M = 9.27\nK_ref = 1e6")
+    case.write_text(text)
+    result = _run(tmp_path, case)
+    assert result.attrs["steps_per_contact"] <= 20
+    _, dem, _ = compare_compliance(result, write=False)
+    assert dem.rows and max(abs(r.dn_rel) for r in dem.rows) < 0.02
+
+
+def _asymmetric_plate(plate_factory):
+    """Left crack 3 contacts, right crack 2 (d = 4 mm): the tips interact, p and G drift
+    inside a contact."""
+    sp = plate_factory(4e-3)
+    right = sp.crack_lines[1]
+    damage0 = sp.damage0.copy()
+    damage0[right[2]] = 0.0
+    return dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
+                               a0=np.array([0.012, 0.008]))
+
+
+def _cycles_to_first_break(sp, scheme, cap, rtol):
+    rows = []
+    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=cap, scheme=scheme,
+                               step_control="fixed", rtol=rtol, a_rel_max=0.6)
+    run_fatigue(sp, ImplicitSolver.for_specimen(sp), settings, sp.intact_delta_bar(),
+                on_records=rows.append)
+    n = np.concatenate([r["N"] for r in rows])
+    damage = np.concatenate([r["tip_D"] for r in rows])
+    return n[np.flatnonzero(damage[:, 0] == 1.0)[0]]
+
+
+def test_observed_orders_of_convergence(plate_factory):
+    """N at tip 0's first break against the step cap, on interacting tips. Observed: "paper"
+    first order (0.7 - 1), "consistent" about first order too but with an error some 500 to
+    1500 times smaller (the part inside one contact is exact; the coupling of the tips through
+    p remains)."""
+    sp = _asymmetric_plate(plate_factory)
+    reference = _cycles_to_first_break(sp, "consistent", 0.002, 1e-12)
+    caps = np.array([0.1, 0.05, 0.025, 0.0125])
+    err = {s: np.array([abs(_cycles_to_first_break(sp, s, c, r) / reference - 1) for c in caps])
+           for s, r in (("paper", 1e-3), ("consistent", 1e-12))}
+    order = {s: np.polyfit(np.log(caps), np.log(e), 1)[0] for s, e in err.items()}
+    assert 0.6 < order["paper"] < 1.3, order
+    assert 0.8 < order["consistent"] < 2.5, order
+    assert np.all(err["consistent"] < err["paper"] / 300), err
