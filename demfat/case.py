@@ -68,6 +68,8 @@ class MaterialSpec:
                              "N/m", default=None, gt=0)
     ks: float | None = param("intact shear contact stiffness k_s0 (default E * thickness)",
                              "N/m", default=None, gt=0)
+    density: float = param("particle density (explicit solver without density scaling)",
+                           "kg/m^3", default=2500.0, gt=0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -111,8 +113,24 @@ class FatigueSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class SolverSpec:
-    kind: str = param("quasi-static solver", default="implicit", kind=str,
-                      choices=("implicit",))
+    kind: str = param("quasi-static solver: 'implicit' (exact, sparse LU) or 'explicit' "
+                      "(dynamic relaxation)", default="implicit", kind=str,
+                      choices=("implicit", "explicit"))
+    density_scaling: bool = param("explicit: masses chosen so that a unit time step is stable",
+                                  default=True, kind=bool)
+    damping: str = param("explicit: 'local' (PFC, coefficient alpha) or 'viscous' (the paper's "
+                         "c = 0.141 sqrt(k_n m))", default="local", kind=str,
+                         choices=("local", "viscous"))
+    alpha: float = param("explicit: local damping coefficient", default=0.7, ge=0, lt=1)
+    tolerance: float = param("explicit: unbalanced-force ratio at equilibrium", default=1e-5,
+                             gt=0, lt=1)
+    ratio: str = param("explicit: 'mean' or 'max' unbalanced force over the mean contact force",
+                       default="mean", kind=str, choices=("mean", "max"))
+    max_sweeps: int = param("explicit: sweeps allowed for one equilibrium", default=10_000_000,
+                            kind=int, gt=0)
+    safety: float = param("explicit: fraction of the critical time step", default=0.8, gt=0,
+                          le=1)
+    threads: int = param("explicit: threads of the contact loop", default=1, kind=int, ge=1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -181,7 +199,7 @@ class Case:
 
 
 def _kind_name(kind):
-    return {float: "a number", int: "an integer", str: "a string"}[kind]
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[kind]
 
 
 def _check_value(where, f, value):
@@ -189,6 +207,7 @@ def _check_value(where, f, value):
     kind = meta["kind"]
     ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if kind is float \
         else (isinstance(value, int) and not isinstance(value, bool)) if kind is int \
+        else isinstance(value, bool) if kind is bool \
         else isinstance(value, str)
     if not ok:
         raise CaseError(f"{where}: expected {_kind_name(kind)}, got {value!r} "

@@ -146,7 +146,8 @@ def consistent_increment(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_m
     dN is the largest increment <= ``dn_limit`` with no tip's dD above ``dd_max`` and none
     past D = 1; da_c = C (sqrt(G E)/K_ref)^M dN (Eq. 16) and D from the exact solution of
     Eq. 14 with p held (``exact_damage``). Returns dN (NaN if a tip has no positive rate), the
-    new damage, da_c and the tips that land on D = 1.
+    new damage, da_c and the tips that land on D = 1 (those within 0.1 % of the cycles
+    they still need).
     """
     cap, land = consistent_limits(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_max)
     n = len(a_c)
@@ -161,7 +162,10 @@ def consistent_increment(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_m
     for i in range(n):
         da_c[i] = paris_rate(g[i], modulus, c, m, k_ref) * dn
         d_new[i] = exact_damage(damage[i], a_c[i], a_c[i] + da_c[i], p[i], diameter)
-        lands[i] = land[i] <= dn * (1.0 + 1e-12)
+        # A tip that would finish within 0.1 % more cycles finishes in this step too: with an
+        # iterative solver mirror-image tips differ by its residual, and landing the second
+        # one alone would take a step too small to measure p and G on.
+        lands[i] = land[i] <= dn * (1.0 + 1e-3)
     return dn, d_new, da_c, lands
 
 

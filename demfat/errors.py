@@ -9,5 +9,13 @@ class InputError(DemfatError):
     """Bad user input: a case file, a path or an option. Exit code 2."""
 
 
-class SingularStiffness(DemfatError):
+class SolverFailure(DemfatError):
+    """A quasi-static solve could not be completed; the run ends with status failed."""
+
+
+class SingularStiffness(SolverFailure):
     """The lattice stiffness is singular: part of the specimen is free to move."""
+
+
+class NotConverged(SolverFailure):
+    """The explicit solver did not reach the tolerance within its sweep limit."""

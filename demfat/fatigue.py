@@ -45,7 +45,7 @@ import numpy as np
 
 from demfat.contact import contact_displacements, tip_state
 from demfat.damage import consistent_increment, first_extension, paper_step
-from demfat.errors import SingularStiffness
+from demfat.errors import SolverFailure
 
 #: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
 BREAK_TOLERANCE = 1e-9
@@ -66,6 +66,7 @@ HISTORY = {
     "tip_p": (True, "1", "force release variable p used for the step (Sec. 3.2 a)"),
     "tip_G": (True, "J/m^2", "energy release rate G used for the step (Sec. 3.2 c, Eq. 8)"),
     "tip_contact": (True, "index", "contact of each tip during the step"),
+    "sweeps": (False, "sweeps", "explicit solver sweeps spent on the step (0: implicit)"),
 }
 
 
@@ -108,7 +109,7 @@ class _History:
     def __init__(self, n_tips, size, sink):
         self.size, self.sink, self.n = size, sink, 0
         self.data = {k: np.zeros((size, n_tips) if per_tip else size,
-                                 np.int64 if k == "tip_contact" else float)
+                                 np.int64 if k in ("tip_contact", "sweeps") else float)
                      for k, (per_tip, _, _) in HISTORY.items()}
 
     def row(self):
@@ -138,7 +139,7 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     start = time.perf_counter()
     try:
         status, reason = "complete", loop.run(history)
-    except SingularStiffness as exc:
+    except SolverFailure as exc:
         status, reason = "failed", str(exc)
     except _FinalFracture as exc:
         status, reason = "complete", str(exc)
@@ -179,6 +180,7 @@ class _Loop:
         self.p_init, self.g_init = np.full(n, np.nan), np.full(n, np.nan)
         self.p_secant, self.g_secant = np.full(n, np.nan), np.full(n, np.nan)
         self.points = specimen.packing.contact_points
+        self.take_sweeps = getattr(solver, "take_sweeps", None)
 
     def a_tip(self):
         return self.sp.a0 + self.broken * self.sp.diameter + self.a_c
@@ -203,6 +205,7 @@ class _Loop:
         h["delta_bar"][i], h["delta_ratio"][i] = dbar, self.dbar0 / dbar
         h["tip_a"][i], h["tip_D"][i], h["tip_a_c"][i] = a_tip, self.D, self.a_c
         h["tip_p"][i], h["tip_G"][i], h["tip_contact"][i] = self.p, self.g, self.tips
+        h["sweeps"][i] = self.take_sweeps() if self.take_sweeps is not None else 0
         return a / self.sp.ref_length
 
     def start(self, new):
@@ -216,6 +219,7 @@ class _Loop:
         self.da_c[new] = self.a_c[new]
         # The same first G as Sec. 3.2 (a)-(c) will compute from these two points.
         self.fresh[new] = True
+        self.dn_next = np.inf
         self.p_init[new] = p1
         self.g_init[new] = 0.5 * np.abs(delta0 * force[new] - delta[new] * force0) / (
             self.sp.thickness * self.a_c[new])
@@ -269,8 +273,12 @@ class _Loop:
             last_err = err
             p_use, g_use = p_new, g_new  # corrector: the step's own secant p and G
         self.force_new = (force, delta, k0)
-        growth = 2.0 if first_err < 1e-3 * s.rtol else min(2.0, max(0.2, 0.9 * s.rtol / first_err))
-        self.dn_next = dn * growth if s.step_control == "adaptive" else np.inf
+        # Shrink the next step only when the predictor missed; otherwise dD_max and the
+        # landing size it (a short landing step must not shrink the next contact's steps).
+        if s.step_control == "adaptive" and first_err > s.rtol:
+            self.dn_next = dn * max(0.2, 0.9 * s.rtol / first_err)
+        else:
+            self.dn_next = np.inf
         self.p_secant, self.g_secant = p_new, g_new
         self.fresh[:] = False
         return dn, p_use, g_use, d_new, da_c

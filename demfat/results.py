@@ -66,7 +66,7 @@ class ResultWriter:
         self._history = f.create_group("history")
         for name, (per_tip, units, description) in HISTORY.items():
             shape = (0, n_tips) if per_tip else (0,)
-            dtype = np.int64 if name == "tip_contact" else np.float64
+            dtype = np.int64 if name in ("tip_contact", "sweeps") else np.float64
             ds = self._history.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:],
                                               dtype=dtype, chunks=(4096,) + shape[1:])
             ds.attrs["units"] = units

@@ -10,7 +10,7 @@ from demfat.case import Case
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.results import ResultWriter, check_output
 from demfat.solvers import make_solver
-from demfat.errors import SingularStiffness
+from demfat.errors import SolverFailure
 from demfat.specimen import Specimen, plate
 
 
@@ -75,16 +75,16 @@ def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSumma
         last.setdefault("first_ratio", rows["delta_ratio"][0])
 
     try:
-        solver = make_solver(case.solver.kind, specimen)
+        solver = make_solver(case.solver.kind, specimen, case.solver, case.material.density)
         # The square lattice's closed form equals its intact solve to round-off (tested), and
         # costs nothing; intact_delta_bar() is the general route.
         dbar0 = specimen.intact_delta_bar()
         writer.set_lattice_attrs(delta_bar_intact=dbar0)
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress)
-    except (SingularStiffness, KeyboardInterrupt) as exc:
+    except (SolverFailure, KeyboardInterrupt) as exc:
         wall = time.perf_counter() - start
-        status, reason = ("failed", str(exc)) if isinstance(exc, SingularStiffness) else (
+        status, reason = ("failed", str(exc)) if isinstance(exc, SolverFailure) else (
             "interrupted", "interrupted by the user before the first step")
         writer.finish(status, reason, wall_time=wall)
         return RunSummary(case.case.name, path, status, reason, 0, 0.0, float("nan"),
@@ -95,8 +95,11 @@ def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSumma
         raise
     wall = time.perf_counter() - start
     per_contact = [n for tip in outcome.contact_steps for n in tip]
+    stats = {k: getattr(solver, k) for k in ("sweeps_total", "solves", "dt")
+             if hasattr(solver, k)}
     writer.finish(outcome.status, outcome.stop_reason, outcome.damage, outcome.crack_paths,
-                  outcome.contact_steps, wall_time=wall, final_N=outcome.n_cycles,
+                  outcome.contact_steps, **{f"solver_{k}": v for k, v in stats.items()},
+                  wall_time=wall, final_N=outcome.n_cycles,
                   final_a_rel=outcome.a_rel,
                   steps_per_contact=float(np.mean(per_contact)) if per_contact else np.nan)
     return RunSummary(case.case.name, path, outcome.status, outcome.stop_reason, outcome.steps,

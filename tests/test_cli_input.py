@@ -52,6 +52,8 @@ BAD = {
                              r"\[fatigue\] a_rel_max = 0.2 must exceed the initial a0/b"),
     "too many particles": (lambda t: _edit(t, "diameter = 0.002", "diameter = 0.000002"),
                            r"\[packing\] diameter = 2e-06 m gives 192,000,000 particles"),
+    "bool key wrong type": (lambda t: t + '\n[solver]\ndensity_scaling = "yes"\n',
+                            r"\[solver\] density_scaling: expected true or false, got 'yes'"),
     "bad case name": (lambda t: _edit(t, 'name = "smoke"', 'name = "my case/1"'),
                       r"\[case\] name = 'my case/1': expected letters"),
 }

@@ -125,8 +125,8 @@ def test_sigint_from_the_shell(tmp_path):
 def test_singular_stiffness_marks_the_result_failed(tmp_path, monkeypatch):
     real = simulation.make_solver
 
-    def failing(kind, specimen):
-        solver = real(kind, specimen)
+    def failing(kind, specimen, *options):
+        solver = real(kind, specimen, *options)
 
         def commit():
             raise SingularStiffness("stiffness matrix became singular (test)")

@@ -31,10 +31,23 @@ class Solver(Protocol):
         """(n_particles, 3) u_x, u_y (m), theta (rad)."""
 
 
-def make_solver(kind: str, specimen) -> Solver:
-    """The solver of the given kind for a specimen, at the specimen's initial damage."""
+def make_solver(kind: str, specimen, options=None, density=2500.0) -> Solver:
+    """The solver of the given kind for a specimen, at the specimen's initial damage.
+
+    ``options`` is the case's [solver] table (a SolverSpec); the explicit solver reads its
+    settings from it.
+    """
     if kind == "implicit":
         from demfat.solvers.implicit import ImplicitSolver
 
         return ImplicitSolver.for_specimen(specimen)
+    if kind == "explicit":
+        from demfat.solvers.explicit import ExplicitSolver
+
+        o = options
+        settings = {} if o is None else dict(
+            density=density, density_scaling=o.density_scaling, damping=o.damping,
+            alpha=o.alpha, tolerance=o.tolerance, ratio=o.ratio, max_sweeps=o.max_sweeps,
+            safety=o.safety, threads=o.threads)
+        return ExplicitSolver.for_specimen(specimen, **settings)
     raise ValueError(f"unknown solver kind {kind!r}")

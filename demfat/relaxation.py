@@ -1,0 +1,170 @@
+"""Dynamic relaxation kernels: explicit time stepping with damping to quasi-static equilibrium.
+
+Leapfrog (central difference) on plain arrays: u (n, 3) displacements and rotation (m, m, rad),
+v (n, 3) velocities. A contact p -> q (normal n, tangent t = (-n_y, n_x), arms l_p, l_q)
+carries, Eq. 1,
+
+    F_n = (1 - D) k_n delta_n + c_n d(delta_n)/dt,   F_s = (1 - D) k_s delta_s + c_s d(delta_s)/dt
+
+and pushes p by +(F_n n + F_s t), q by -(F_n n + F_s t), with moments +l_p F_s on p and +l_q F_s on
+q (the derivative of the contact energy, consistent with demfat.contact). Local damping
+(PFC's convention) adds -alpha |F| sign(v) per degree of freedom. The kernels are
+self-contained (no calls into other modules' kernels) so their caches stay valid.
+"""
+
+import math
+
+import numpy as np
+import numba
+from numba import prange
+
+from demfat._jit import JIT, njit
+
+
+@njit(**JIT)
+def _contact_force(c, u, v, contacts, normals, arms, kn, ks, cn, cs, stiff):
+    p = contacts[c, 0]
+    q = contacts[c, 1]
+    nx = normals[c, 0]
+    ny = normals[c, 1]
+    lp = arms[c, 0]
+    lq = arms[c, 1]
+    dux = u[q, 0] - u[p, 0]
+    duy = u[q, 1] - u[p, 1]
+    dvx = v[q, 0] - v[p, 0]
+    dvy = v[q, 1] - v[p, 1]
+    dn = dux * nx + duy * ny
+    ds = -dux * ny + duy * nx - (lp * u[p, 2] + lq * u[q, 2])
+    vn = dvx * nx + dvy * ny
+    vs = -dvx * ny + dvy * nx - (lp * v[p, 2] + lq * v[q, 2])
+    fn = stiff[c] * kn[c] * dn + cn[c] * vn
+    fs = stiff[c] * ks[c] * ds + cs[c] * vs
+    return p, q, fn * nx - fs * ny, fn * ny + fs * nx, fs, lp, lq, math.sqrt(fn * fn + fs * fs)
+
+
+@njit(**JIT)
+def _advance(u, v, force, inv_mass, free, radii, dt, alpha):
+    """Local damping, velocity and displacement update; returns (sum, max) of |F_unbalanced|,
+    the moment counted as the force M / r at the particle's surface."""
+    total = 0.0
+    worst = 0.0
+    for i in range(u.shape[0]):
+        fx = force[i, 0] if free[i, 0] else 0.0
+        fy = force[i, 1] if free[i, 1] else 0.0
+        fm = force[i, 2] / radii[i] if free[i, 2] else 0.0
+        unb = math.sqrt(fx * fx + fy * fy + fm * fm)
+        total += unb
+        worst = max(worst, unb)
+        for k in range(3):
+            if not free[i, k]:
+                v[i, k] = 0.0
+                continue
+            f = force[i, k]
+            if alpha > 0.0 and v[i, k] != 0.0:
+                f -= alpha * abs(f) * (1.0 if v[i, k] > 0.0 else -1.0)
+            v[i, k] += dt * f * inv_mass[i, k]
+            u[i, k] += dt * v[i, k]
+    return total, worst
+
+
+@njit(**JIT)
+def relax_serial(u, v, contacts, normals, arms, radii, kn, ks, cn, cs, stiff, load, inv_mass, free,
+                 dt, alpha, tol, use_max, max_sweeps, check_every):
+    """Sweep until the unbalanced-force ratio (mean or max |F_unbalanced| over the mean contact
+    force) is below ``tol``, or ``max_sweeps``. One thread: contact forces are scattered.
+    Returns (sweeps, ratio)."""
+    n = u.shape[0]
+    m = contacts.shape[0]
+    force = np.empty((n, 3))
+    ratio = np.inf
+    for sweep in range(1, max_sweeps + 1):
+        force[:] = load
+        contact_total = 0.0
+        for c in range(m):
+            p, q, fx, fy, fs, lp, lq, mag = _contact_force(c, u, v, contacts, normals, arms,
+                                                           kn, ks, cn, cs, stiff)
+            force[p, 0] += fx
+            force[p, 1] += fy
+            force[p, 2] += lp * fs
+            force[q, 0] -= fx
+            force[q, 1] -= fy
+            force[q, 2] += lq * fs
+            contact_total += mag
+        total, worst = _advance(u, v, force, inv_mass, free, radii, dt, alpha)
+        if sweep % check_every == 0 or sweep == max_sweeps:
+            mean_contact = contact_total / m if m else 1.0
+            ratio = (worst if use_max else total / n) / max(mean_contact, 1e-300)
+            if ratio < tol:
+                return sweep, ratio
+    return max_sweeps, ratio
+
+
+@njit(**dict(JIT, parallel=True))
+def relax_parallel(u, v, contacts, normals, arms, radii, kn, ks, cn, cs, stiff, load, inv_mass,
+                   free,
+                   dt, alpha, tol, use_max, max_sweeps, check_every, start, incident):
+    """As ``relax_serial`` on several threads: each particle gathers the forces of its own
+    contacts (CSR lists ``start``, ``incident``), so no two threads write the same particle."""
+    n = u.shape[0]
+    m = contacts.shape[0]
+    force = np.empty((n, 3))
+    unb = np.empty(n)
+    ratio = np.inf
+    for sweep in range(1, max_sweeps + 1):
+        contact_total = 0.0
+        for i in prange(n):
+            fx = load[i, 0]
+            fy = load[i, 1]
+            mz = load[i, 2]
+            seen = 0.0
+            for j in range(start[i], start[i + 1]):
+                c = incident[j]
+                p, q, cx, cy, fs, lp, lq, mag = _contact_force(c, u, v, contacts, normals,
+                                                               arms, kn, ks, cn, cs, stiff)
+                seen += mag
+                if p == i:
+                    fx += cx
+                    fy += cy
+                    mz += lp * fs
+                else:
+                    fx -= cx
+                    fy -= cy
+                    mz += lq * fs
+            contact_total += seen
+            force[i, 0] = fx
+            force[i, 1] = fy
+            force[i, 2] = mz
+            ux = fx if free[i, 0] else 0.0
+            uy = fy if free[i, 1] else 0.0
+            um = mz / radii[i] if free[i, 2] else 0.0
+            unb[i] = math.sqrt(ux * ux + uy * uy + um * um)
+        for i in prange(n):
+            for k in range(3):
+                if not free[i, k]:
+                    v[i, k] = 0.0
+                    continue
+                f = force[i, k]
+                if alpha > 0.0 and v[i, k] != 0.0:
+                    f -= alpha * abs(f) * (1.0 if v[i, k] > 0.0 else -1.0)
+                v[i, k] += dt * f * inv_mass[i, k]
+                u[i, k] += dt * v[i, k]
+        if sweep % check_every == 0 or sweep == max_sweeps:
+            mean_contact = 0.5 * contact_total / m if m else 1.0  # each contact seen twice
+            value = unb.max() if use_max else unb.sum() / n
+            ratio = value / max(mean_contact, 1e-300)
+            if ratio < tol:
+                return sweep, ratio
+    return max_sweeps, ratio
+
+
+def incidence(contacts, n_particles):
+    """CSR list of the contacts of every particle: (start, incident)."""
+    ends = contacts.ravel()
+    order = np.argsort(ends, kind="stable")
+    counts = np.bincount(ends, minlength=n_particles)
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return start, (order // 2).astype(np.int64)
+
+
+def set_threads(threads: int) -> None:
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))

@@ -1,0 +1,148 @@
+"""Quasi-static equilibrium by dynamic relaxation, as PFC reaches it (Sec. 2).
+
+Explicit leapfrog time stepping of the particles with the contact forces of Eq. 1: elastic
+(1 - D) k delta plus, optionally, the paper's viscous dashpots c = 0.141 sqrt(k_n m), and/or
+PFC's local damping alpha (default 0.7). Each solve starts from the previous equilibrium
+(warm start) and stops when the unbalanced-force ratio, mean (or max) |F_unbalanced| over the
+mean contact force, falls below ``tolerance``.
+
+Masses: a disc of density rho and thickness w has m = rho pi r^2 w and I = m r^2 / 2. With
+density scaling each degree of freedom i gets the mass m_i = b R_i (dt / (2 s))^2 with dt = 1 s,
+where R_i is the Gershgorin bound of its stiffness row (sum of |K_ij|, physical units), s the
+safety factor and b = 1 + alpha with local damping (which can raise a decelerating force to
+(1 + alpha) |F|), 1 otherwise: then omega_max dt <= 2 s and the unit time step is stable. With
+real masses the step is dt = 2 s / sqrt(b max_i R_i / m_i). The equilibrium does not depend on
+the masses, only the path to it does.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from demfat.contact import DAMPING_RATIO, contact_displacements, stiffness_triplets
+from demfat.errors import NotConverged
+from demfat.relaxation import incidence, relax_parallel, relax_serial, set_threads
+
+
+class ExplicitSolver:
+    """Dynamic relaxation (numba), warm-started between fatigue steps."""
+
+    name = "explicit"
+
+    def __init__(self, packing, kn, ks, load, constraints, measure, damage, thickness,
+                 density=2500.0, density_scaling=True, damping="local", alpha=0.7,
+                 tolerance=1e-5, ratio="mean", max_sweeps=10_000_000, safety=0.8, threads=1,
+                 check_every=10):
+        self._packing = packing
+        self._kn = np.ascontiguousarray(kn, float)
+        self._ks = np.ascontiguousarray(ks, float)
+        self._load = np.ascontiguousarray(load, float)
+        self._measure = np.asarray(measure, float)
+        self._d = np.array(damage, float)
+        n = packing.n_particles
+        self._free = np.ones((n, 3), np.bool_)
+        self._free[constraints[:, 0], constraints[:, 1]] = False
+        # Gershgorin bound of every stiffness row (physical dofs, intact lattice).
+        rows, cols, vals = stiffness_triplets(packing.contacts, packing.normals, packing.arms,
+                                              packing.radii, self._kn, self._ks,
+                                              np.zeros(packing.n_contacts))
+        k = sp.coo_matrix((vals, (rows, cols)), shape=(3 * n, 3 * n)).tocsr()
+        # Physical stiffness K_phys = R K R with R = diag(1, 1, r) (K is in phi = r theta).
+        r_diag = np.column_stack([np.ones(n), np.ones(n), packing.radii]).ravel()
+        row_sum = (r_diag * (abs(k) @ r_diag)).reshape(n, 3)
+        # Local damping can raise a decelerating force to (1 + alpha) |F|: the stable step
+        # shrinks by sqrt(1 + alpha).
+        boost = 1.0 + (alpha if damping == "local" else 0.0)
+        if density_scaling:
+            self.dt = 1.0
+            mass = np.empty((n, 3))
+            mass[:, :2] = boost * row_sum[:, :2].max(axis=1, keepdims=True) / (2 * safety) ** 2
+            mass[:, 2] = boost * row_sum[:, 2] / (2 * safety) ** 2
+        else:
+            m = density * np.pi * packing.radii**2 * thickness
+            mass = np.column_stack([m, m, 0.5 * m * packing.radii**2])
+            self.dt = safety * 2.0 / np.sqrt(boost * (row_sum / mass).max())
+        self._inv_mass = 1.0 / mass
+        if damping == "viscous":
+            pm = 0.5 * (mass[packing.contacts[:, 0], 0] + mass[packing.contacts[:, 1], 0])
+            self._cn = DAMPING_RATIO * np.sqrt(self._kn * pm)
+            self._cs = DAMPING_RATIO * np.sqrt(self._ks * pm)
+            self._alpha = 0.0
+        else:
+            self._cn = np.zeros(packing.n_contacts)
+            self._cs = np.zeros(packing.n_contacts)
+            self._alpha = float(alpha)
+        self._tol, self._use_max = float(tolerance), ratio == "max"
+        self._max_sweeps, self._check = int(max_sweeps), int(check_every)
+        self._threads = int(threads)
+        if self._threads > 1:
+            set_threads(self._threads)
+            self._start, self._incident = incidence(packing.contacts, n)
+        self._u = np.zeros((n, 3))
+        self._v = np.zeros((n, 3))
+        self._dirty = True
+        self.sweeps_total = 0
+        self._taken = 0
+        self.solves = 0
+        self.last_sweeps = 0
+        self.last_ratio = np.nan
+
+    @classmethod
+    def for_specimen(cls, specimen, **options):
+        return cls(specimen.packing, specimen.kn, specimen.ks, specimen.load,
+                   specimen.constraints, specimen.measure, specimen.damage0,
+                   specimen.thickness, **options)
+
+    def _equilibrate(self):
+        if not self._dirty:
+            return
+        pk = self._packing
+        stiff = 1.0 - self._d
+        self._v[:] = 0.0
+        args = (self._u, self._v, pk.contacts, pk.normals, pk.arms, pk.radii, self._kn, self._ks,
+                self._cn, self._cs, stiff, self._load, self._inv_mass, self._free, self.dt,
+                self._alpha, self._tol, self._use_max, self._max_sweeps, self._check)
+        if self._threads > 1:
+            sweeps, ratio = relax_parallel(*args, self._start, self._incident)
+        else:
+            sweeps, ratio = relax_serial(*args)
+        self.sweeps_total += sweeps
+        self.solves += 1
+        self.last_sweeps, self.last_ratio = int(sweeps), float(ratio)
+        if not ratio < self._tol:
+            raise NotConverged(f"explicit solver did not converge: unbalanced-force ratio "
+                               f"{ratio:.3g} > tolerance {self._tol:g} after {sweeps} sweeps "
+                               "(raise [solver] max_sweeps or tolerance)")
+        self._dirty = False
+
+    # -- Solver interface -------------------------------------------------------------------
+    def damage(self):
+        return self._d.copy()
+
+    def set_damage(self, contacts, damage):
+        contacts = np.atleast_1d(np.asarray(contacts, np.int64))
+        if np.any(self._d[contacts] != damage):
+            self._d[contacts] = damage
+            self._dirty = True
+
+    def commit(self):
+        """Nothing to rebuild: the next solve starts from the current state anyway."""
+
+    def contact_displacements(self, contacts):
+        self._equilibrate()
+        pk = self._packing
+        return contact_displacements(self._u, pk.contacts, pk.normals, pk.arms,
+                                     np.atleast_1d(np.asarray(contacts, np.int64)))
+
+    def delta_bar(self):
+        self._equilibrate()
+        return float(np.sum(self._measure * self._u))
+
+    def displacement(self):
+        self._equilibrate()
+        return self._u.copy()
+
+    def take_sweeps(self):
+        """Sweeps since the last call (for the fatigue history)."""
+        value = self.sweeps_total - self._taken
+        self._taken = self.sweeps_total
+        return value

@@ -1,0 +1,83 @@
+"""The explicit (dynamic relaxation) solver against the exact implicit one."""
+
+import numpy as np
+import pytest
+
+from conftest import CASES, PLATE, E, history, rel, run_cli
+from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.solvers.explicit import ExplicitSolver
+from demfat.solvers.implicit import ImplicitSolver
+
+
+@pytest.fixture(scope="module")
+def plate_d4():
+    from demfat.specimen import plate
+
+    kw = PLATE
+    return plate(kw["width"], kw["height"], kw["thickness"], 4e-3, kw["crack_length"],
+                 kw["sigma"], kw["kn"], kw["ks"])
+
+
+def test_intact_plate(plate_d4):
+    """Default settings (density scaling, local damping 0.7, ratio 1e-5): the intact delta_bar
+    within 1e-4 of (n_rows - 1) d sigma / E."""
+    sp = plate_d4
+    solver = ExplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
+                            np.zeros(sp.packing.n_contacts), sp.thickness)
+    expected = (sp.n_rows - 1) * 4e-3 * PLATE["sigma"] / E
+    assert rel(solver.delta_bar(), expected) < 1e-4
+    assert solver.last_ratio < 1e-5 and solver.last_sweeps > 0
+
+
+@pytest.mark.parametrize("damping", ["local", "viscous"])
+def test_cracked_plate_matches_implicit(plate_d4, damping):
+    """With the initial cracks: delta_bar and the tip contacts' normal forces within 1e-4."""
+    sp = plate_d4
+    implicit = ImplicitSolver.for_specimen(sp)
+    explicit = ExplicitSolver.for_specimen(sp, damping=damping)
+    assert rel(explicit.delta_bar(), implicit.delta_bar()) < 1e-4
+    dn_e, _ = explicit.contact_displacements(sp.tips)
+    dn_i, _ = implicit.contact_displacements(sp.tips)
+    np.testing.assert_allclose(dn_e, dn_i, rtol=1e-4)
+
+
+def test_non_convergence_fails_the_run_and_keeps_the_history(plate_d4):
+    sp = plate_d4
+    solver = ExplicitSolver.for_specimen(sp)
+    solver.delta_bar()  # the first equilibrium converges ...
+    solver._max_sweeps = 5  # ... the next ones cannot
+    rows = []
+    outcome = run_fatigue(sp, solver, FatigueSettings(E, 1e-12, 1.25, 1.0), sp.intact_delta_bar(),
+                          on_records=rows.append)
+    assert outcome.status == "failed" and "did not converge" in outcome.stop_reason
+    assert sum(len(r["N"]) for r in rows) >= 1
+
+
+def test_cli_reports_a_failed_explicit_run(tmp_path):
+    case = tmp_path / "x.toml"
+    case.write_text((CASES / "smoke.toml").read_text()
+                    + '\n[solver]\nkind = "explicit"\nmax_sweeps = 10\n')
+    out = tmp_path / "x.h5"
+    proc = run_cli("run", case, "-o", out, "-q")
+    assert proc.returncode == 1 and "did not converge" in proc.stderr
+    h = history(out)
+    assert h["attrs"]["status"] == "failed" and "did not converge" in h["attrs"]["stop_reason"]
+
+
+def test_smoke_case_with_the_explicit_solver(tmp_path):
+    """The smoke plate (consistent scheme) gives the same a(N) with both solvers."""
+    text = (CASES / "smoke.toml").read_text()
+    results = {}
+    for kind in ("implicit", "explicit"):
+        case = tmp_path / f"{kind}.toml"
+        case.write_text(text.replace('name = "smoke"', f'name = "{kind}"')
+                        + f'\n[solver]\nkind = "{kind}"\ntolerance = 1e-8\n')
+        out = tmp_path / f"{kind}.h5"
+        assert run_cli("run", case, "-o", out, "-q").returncode == 0
+        results[kind] = history(out)
+    ex, im = results["explicit"], results["implicit"]
+    assert ex["sweeps"].sum() > 0 and im["sweeps"].sum() == 0
+    for a_rel in (0.5, 0.7):
+        n_ex = np.interp(a_rel, ex["a_rel"], ex["N"])
+        n_im = np.interp(a_rel, im["a_rel"], im["N"])
+        assert abs(n_ex / n_im - 1) < 5e-3
