@@ -21,7 +21,7 @@ from numba import prange
 from demfat._jit import JIT, njit
 
 
-@njit(**JIT)
+@njit(**dict(JIT, inline="always"))
 def _contact_force(c, u, v, contacts, normals, arms, kn, ks, cn, cs, stiff):
     p = contacts[c, 0]
     q = contacts[c, 1]
@@ -42,28 +42,39 @@ def _contact_force(c, u, v, contacts, normals, arms, kn, ks, cn, cs, stiff):
     return p, q, fn * nx - fs * ny, fn * ny + fs * nx, fs, lp, lq, math.sqrt(fn * fn + fs * fs)
 
 
+@njit(**dict(JIT, inline="always"))
+def _update(i, u, v, force, inv_mass, free, dt, alpha):
+    """Local damping, then the leapfrog velocity and displacement update of particle i."""
+    for k in range(3):
+        if not free[i, k]:
+            v[i, k] = 0.0
+            continue
+        f = force[i, k]
+        if alpha > 0.0 and v[i, k] != 0.0:
+            f -= alpha * abs(f) * (1.0 if v[i, k] > 0.0 else -1.0)
+        v[i, k] += dt * f * inv_mass[i, k]
+        u[i, k] += dt * v[i, k]
+
+
+@njit(**dict(JIT, inline="always"))
+def _unbalanced(i, force, free, radii):
+    """|F_unbalanced| of particle i over its free dofs, the moment counted as M / r."""
+    fx = force[i, 0] if free[i, 0] else 0.0
+    fy = force[i, 1] if free[i, 1] else 0.0
+    fm = force[i, 2] / radii[i] if free[i, 2] else 0.0
+    return math.sqrt(fx * fx + fy * fy + fm * fm)
+
+
 @njit(**JIT)
 def _advance(u, v, force, inv_mass, free, radii, dt, alpha):
-    """Local damping, velocity and displacement update; returns (sum, max) of |F_unbalanced|,
-    the moment counted as the force M / r at the particle's surface."""
+    """Update every particle; returns (sum, max) of |F_unbalanced|."""
     total = 0.0
     worst = 0.0
     for i in range(u.shape[0]):
-        fx = force[i, 0] if free[i, 0] else 0.0
-        fy = force[i, 1] if free[i, 1] else 0.0
-        fm = force[i, 2] / radii[i] if free[i, 2] else 0.0
-        unb = math.sqrt(fx * fx + fy * fy + fm * fm)
+        unb = _unbalanced(i, force, free, radii)
         total += unb
         worst = max(worst, unb)
-        for k in range(3):
-            if not free[i, k]:
-                v[i, k] = 0.0
-                continue
-            f = force[i, k]
-            if alpha > 0.0 and v[i, k] != 0.0:
-                f -= alpha * abs(f) * (1.0 if v[i, k] > 0.0 else -1.0)
-            v[i, k] += dt * f * inv_mass[i, k]
-            u[i, k] += dt * v[i, k]
+        _update(i, u, v, force, inv_mass, free, dt, alpha)
     return total, worst
 
 
@@ -134,20 +145,9 @@ def relax_parallel(u, v, contacts, normals, arms, radii, kn, ks, cn, cs, stiff, 
             force[i, 0] = fx
             force[i, 1] = fy
             force[i, 2] = mz
-            ux = fx if free[i, 0] else 0.0
-            uy = fy if free[i, 1] else 0.0
-            um = mz / radii[i] if free[i, 2] else 0.0
-            unb[i] = math.sqrt(ux * ux + uy * uy + um * um)
+            unb[i] = _unbalanced(i, force, free, radii)
         for i in prange(n):
-            for k in range(3):
-                if not free[i, k]:
-                    v[i, k] = 0.0
-                    continue
-                f = force[i, k]
-                if alpha > 0.0 and v[i, k] != 0.0:
-                    f -= alpha * abs(f) * (1.0 if v[i, k] > 0.0 else -1.0)
-                v[i, k] += dt * f * inv_mass[i, k]
-                u[i, k] += dt * v[i, k]
+            _update(i, u, v, force, inv_mass, free, dt, alpha)
         if sweep % check_every == 0 or sweep == max_sweeps:
             mean_contact = 0.5 * contact_total / m if m else 1.0  # each contact seen twice
             value = unb.max() if use_max else unb.sum() / n
