@@ -49,6 +49,8 @@ from demfat.errors import SolverFailure
 
 #: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
 BREAK_TOLERANCE = 1e-9
+#: Consistent scheme: a step with a smaller damage increment keeps the tip's p and G.
+MIN_MEASURED_DD = 1e-3
 #: Radius of the tip search, in diameters (Sec. 3.2, "Crack tips identification").
 SEARCH_RADIUS = 4.0
 
@@ -257,6 +259,10 @@ class _Loop:
             force, delta, k0 = self.measure_at(d_new)
             p_new = -k0 * (delta - self.delta) / (force - self.force)  # Sec. 3.2 (a)
             g_new = 0.5 * np.abs(self.delta * force - delta * self.force) / (w * da_c)  # (b), (c)
+            # A step too small to measure on (a tip finishing its contact) keeps the values
+            # it used: its secant p and G would be the solver's round-off or residual.
+            small = d_new - self.D < MIN_MEASURED_DD
+            p_new[small], g_new[small] = p_use[small], g_use[small]
             err = max(np.max(np.abs(g_new - g_use) / g_use),
                       np.max(np.abs(p_new - p_use) / (1.0 + np.abs(p_use))))
             if not np.isfinite(err) or np.any(p_new <= -1.0):

@@ -19,14 +19,14 @@ def plate_d4():
 
 
 def test_intact_plate(plate_d4):
-    """Default settings (density scaling, local damping 0.7, ratio 1e-5): the intact delta_bar
-    within 1e-4 of (n_rows - 1) d sigma / E."""
+    """Density scaling, local damping 0.7, unbalanced-force ratio 1e-6: the intact delta_bar
+    within 1e-4 of (n_rows - 1) d sigma / E, in a few thousand sweeps from rest."""
     sp = plate_d4
     solver = ExplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
-                            np.zeros(sp.packing.n_contacts), sp.thickness)
+                            np.zeros(sp.packing.n_contacts), sp.thickness, tolerance=1e-6)
     expected = (sp.n_rows - 1) * 4e-3 * PLATE["sigma"] / E
     assert rel(solver.delta_bar(), expected) < 1e-4
-    assert solver.last_ratio < 1e-5 and solver.last_sweeps > 0
+    assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 20_000
 
 
 @pytest.mark.parametrize("damping", ["local", "viscous"])
@@ -34,7 +34,7 @@ def test_cracked_plate_matches_implicit(plate_d4, damping):
     """With the initial cracks: delta_bar and the tip contacts' normal forces within 1e-4."""
     sp = plate_d4
     implicit = ImplicitSolver.for_specimen(sp)
-    explicit = ExplicitSolver.for_specimen(sp, damping=damping)
+    explicit = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-6)
     assert rel(explicit.delta_bar(), implicit.delta_bar()) < 1e-4
     dn_e, _ = explicit.contact_displacements(sp.tips)
     dn_i, _ = implicit.contact_displacements(sp.tips)
@@ -71,7 +71,7 @@ def test_smoke_case_with_the_explicit_solver(tmp_path):
     for kind in ("implicit", "explicit"):
         case = tmp_path / f"{kind}.toml"
         case.write_text(text.replace('name = "smoke"', f'name = "{kind}"')
-                        + f'\n[solver]\nkind = "{kind}"\ntolerance = 1e-8\n')
+                        + f'\n[solver]\nkind = "{kind}"\ntolerance = 1e-10\n')
         out = tmp_path / f"{kind}.h5"
         assert run_cli("run", case, "-o", out, "-q").returncode == 0
         results[kind] = history(out)

@@ -6,12 +6,14 @@ PFC's local damping alpha (default 0.7). Each solve starts from the previous equ
 (warm start) and stops when the unbalanced-force ratio, mean (or max) |F_unbalanced| over the
 mean contact force, falls below ``tolerance``.
 
-Masses: a disc of density rho and thickness w has m = rho pi r^2 w and I = m r^2 / 2. With
-density scaling each degree of freedom i gets the mass m_i = b R_i (dt / (2 s))^2 with dt = 1 s,
-where R_i is the Gershgorin bound of its stiffness row (sum of |K_ij|, physical units), s the
-safety factor and b = 1 + alpha with local damping (which can raise a decelerating force to
-(1 + alpha) |F|), 1 otherwise: then omega_max dt <= 2 s and the unit time step is stable. With
-real masses the step is dt = 2 s / sqrt(b max_i R_i / m_i). The equilibrium does not depend on
+Masses: a disc of density rho and thickness w has m = rho pi r^2 w and I = m r^2 / 2; the
+time step is dt = 2 s / sqrt(b omega2) with the Gershgorin bound
+omega2 = max_i sum_j |K_ij| / sqrt(m_i m_j) of M^-1/2 K M^-1/2 (physical units), s the safety
+factor and b = 1 + alpha with local damping (which can raise a decelerating force to
+(1 + alpha) |F|), 1 otherwise. With density scaling every degree of freedom gets the mass
+m_i = beta K_ii (Jacobi scaling: translations and rotations alike), beta = b max_i rho_i /
+(2 s)^2 with rho_i = sum_j |K_ij| / sqrt(K_ii K_jj): then omega_max <= 2 s and the unit time
+step dt = 1 s is stable. The equilibrium does not depend on
 the masses, only the path to it does.
 """
 
@@ -48,19 +50,25 @@ class ExplicitSolver:
         k = sp.coo_matrix((vals, (rows, cols)), shape=(3 * n, 3 * n)).tocsr()
         # Physical stiffness K_phys = R K R with R = diag(1, 1, r) (K is in phi = r theta).
         r_diag = np.column_stack([np.ones(n), np.ones(n), packing.radii]).ravel()
-        row_sum = (r_diag * (abs(k) @ r_diag)).reshape(n, 3)
+        k_abs = abs(sp.diags(r_diag) @ k @ sp.diags(r_diag)).tocsr()
+        k_diag = k_abs.diagonal()
         # Local damping can raise a decelerating force to (1 + alpha) |F|: the stable step
         # shrinks by sqrt(1 + alpha).
         boost = 1.0 + (alpha if damping == "local" else 0.0)
         if density_scaling:
+            # Jacobi scaling m_i = beta K_ii: omega_max^2 <= max_i sum_j |K_ij| / sqrt(m_i m_j)
+            # = max_i rho_i / beta (units consistent across translations and rotations).
+            inv_sqrt = 1.0 / np.sqrt(np.maximum(k_diag, 1e-300))
+            rho = inv_sqrt * (k_abs @ inv_sqrt)
+            beta = boost * rho.max() / (2 * safety) ** 2
             self.dt = 1.0
-            mass = np.empty((n, 3))
-            mass[:, :2] = boost * row_sum[:, :2].max(axis=1, keepdims=True) / (2 * safety) ** 2
-            mass[:, 2] = boost * row_sum[:, 2] / (2 * safety) ** 2
+            mass = (beta * np.maximum(k_diag, 1e-300)).reshape(n, 3)
         else:
             m = density * np.pi * packing.radii**2 * thickness
             mass = np.column_stack([m, m, 0.5 * m * packing.radii**2])
-            self.dt = safety * 2.0 / np.sqrt(boost * (row_sum / mass).max())
+            inv_sqrt = 1.0 / np.sqrt(mass.ravel())
+            omega2 = (inv_sqrt * (k_abs @ inv_sqrt)).max()
+            self.dt = safety * 2.0 / np.sqrt(boost * omega2)
         self._inv_mass = 1.0 / mass
         if damping == "viscous":
             pm = 0.5 * (mass[packing.contacts[:, 0], 0] + mass[packing.contacts[:, 1], 0])
