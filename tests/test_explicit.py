@@ -81,3 +81,30 @@ def test_smoke_case_with_the_explicit_solver(tmp_path):
         n_ex = np.interp(a_rel, ex["a_rel"], ex["N"])
         n_im = np.interp(a_rel, im["a_rel"], im["N"])
         assert abs(n_ex / n_im - 1) < 5e-3
+
+
+def test_two_threads_give_the_same_equilibrium(plate_d4):
+    """The race-free parallel kernel reaches the serial kernel's equilibrium."""
+    sp = plate_d4
+    one = ExplicitSolver.for_specimen(sp, tolerance=1e-7)
+    two = ExplicitSolver.for_specimen(sp, tolerance=1e-7, threads=2)
+    assert rel(two.delta_bar(), one.delta_bar()) < 1e-6
+    assert abs(two.last_sweeps - one.last_sweeps) <= 10
+
+
+@pytest.mark.slow
+def test_plate_d4_fatigue_with_the_explicit_solver(tmp_path):
+    """cases/plate_d4.toml (paper scheme, 7000 steps) with kind = explicit, tolerance 1e-8:
+    N within 0.5 % of the implicit run at a/b = 0.5 and 0.8 (about 10 minutes)."""
+    text = (CASES / "plate_d4.toml").read_text()
+    explicit = tmp_path / "x.toml"
+    explicit.write_text(text.replace('kind = "implicit"', 'kind = "explicit"\ntolerance = 1e-8'))
+    out = {}
+    for name, case in (("implicit", CASES / "plate_d4.toml"), ("explicit", explicit)):
+        out[name] = tmp_path / f"{name}.h5"
+        assert run_cli("run", case, "-o", out[name], "-q", timeout=3000).returncode == 0
+    h_ex, h_im = history(out["explicit"]), history(out["implicit"])
+    for a_rel in (0.5, 0.8):
+        n_ex = np.interp(a_rel, h_ex["a_rel"], h_ex["N"])
+        n_im = np.interp(a_rel, h_im["a_rel"], h_im["N"])
+        assert abs(n_ex / n_im - 1) < 5e-3

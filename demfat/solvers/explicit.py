@@ -69,7 +69,7 @@ class ExplicitSolver:
             inv_sqrt = 1.0 / np.sqrt(mass.ravel())
             omega2 = (inv_sqrt * (k_abs @ inv_sqrt)).max()
             self.dt = safety * 2.0 / np.sqrt(boost * omega2)
-        self._inv_mass = 1.0 / mass
+        self._inv_mass = np.where(self._free, 1.0 / mass, 0.0)  # fixed dofs never move
         if damping == "viscous":
             pm = 0.5 * (mass[packing.contacts[:, 0], 0] + mass[packing.contacts[:, 1], 0])
             self._cn = DAMPING_RATIO * np.sqrt(self._kn * pm)
@@ -84,7 +84,7 @@ class ExplicitSolver:
         self._threads = int(threads)
         if self._threads > 1:
             set_threads(self._threads)
-            self._start, self._incident = incidence(packing.contacts, n)
+            self._csr = incidence(packing.contacts, n)
         self._u = np.zeros((n, 3))
         self._v = np.zeros((n, 3))
         self._dirty = True
@@ -106,11 +106,11 @@ class ExplicitSolver:
         pk = self._packing
         stiff = 1.0 - self._d
         self._v[:] = 0.0
-        args = (self._u, self._v, pk.contacts, pk.normals, pk.arms, pk.radii, self._kn, self._ks,
-                self._cn, self._cs, stiff, self._load, self._inv_mass, self._free, self.dt,
+        args = (self._u, self._v, pk.contacts, pk.normals, pk.arms, pk.radii, stiff * self._kn,
+                stiff * self._ks, self._cn, self._cs, self._load, self._inv_mass, self.dt,
                 self._alpha, self._tol, self._use_max, self._max_sweeps, self._check)
         if self._threads > 1:
-            sweeps, ratio = relax_parallel(*args, self._start, self._incident)
+            sweeps, ratio = relax_parallel(*args, *self._csr)
         else:
             sweeps, ratio = relax_serial(*args)
         self.sweeps_total += sweeps
