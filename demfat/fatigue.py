@@ -190,11 +190,13 @@ class _Loop:
     def a_rel(self):
         return float(self.a_tip().mean() / self.sp.ref_length)
 
-    def measure(self):
-        """(F, delta, k0) of every tip contact at the current damage (Eq. 1-7)."""
+    def measure(self, damage=None):
+        """(F, delta, k0) of every tip contact (Eq. 1-7) at the solver's equilibrium, with the
+        tips' damage ``damage`` (default: the loop's current D)."""
         t = self.tips
         dn, ds = self.solver.contact_displacements(t)
-        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t], self.D)
+        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t],
+                         self.D if damage is None else damage)
 
     def record(self, history, dn_step):
         """Append the current state as a history row; returns a / b."""
@@ -256,7 +258,7 @@ class _Loop:
                 raise _FinalFracture(self.unstable_reason(p_use, g_use))
             d_new[lands] = 1.0
             self.solver.set_damage(self.tips, d_new)
-            force, delta, k0 = self.measure_at(d_new)
+            force, delta, k0 = self.measure(d_new)
             p_new = -k0 * (delta - self.delta) / (force - self.force)  # Sec. 3.2 (a)
             g_new = 0.5 * np.abs(self.delta * force - delta * self.force) / (w * da_c)  # (b), (c)
             # A step too small to measure on (a tip finishing its contact) keeps the values
@@ -296,11 +298,6 @@ class _Loop:
     def g_estimate(self):
         return np.where(self.fresh, self.g_init, self.g_secant)
 
-    def measure_at(self, damage):
-        t = self.tips
-        dn, ds = self.solver.contact_displacements(t)
-        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t], damage)
-
     def unstable_reason(self, p, g):
         bad = np.flatnonzero(~(np.isfinite(p) & np.isfinite(g) & (g > 0) & (p > -1)))
         k = int(bad[0]) if len(bad) else 0
@@ -322,7 +319,7 @@ class _Loop:
         return int(cand[best]) if fn[best] > 0 else None
 
     def run(self, history):
-        s, d, w = self.s, self.sp.diameter, self.sp.thickness
+        s, d = self.s, self.sp.diameter
         self.force, self.delta, self.k0 = self.measure()
         self.record(history, 0.0)
         self.start(np.ones(len(self.tips), np.bool_))

@@ -7,7 +7,6 @@ with exact solves, each contact crossed at its own constant G (the model's exact
 import dataclasses
 
 import numpy as np
-import pytest
 
 from conftest import CASES, run_cli
 from demfat.compare import compare_compliance

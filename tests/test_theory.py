@@ -1,6 +1,5 @@
 """LEFM theory of the plate, Eq. 15-20, against independent numbers."""
 
-import numpy as np
 import pytest
 from scipy.integrate import quad
 
