@@ -173,6 +173,7 @@ class _Loop:
         self.da_c = np.zeros(n)
         self.p, self.g = np.full(n, np.nan), np.full(n, np.nan)
         self.stale = np.zeros(n, np.bool_)
+        self.any_stale = False
         self.n_cycles, self.steps = 0.0, 0
         self.paths = [[] for _ in range(n)]
         self.contact_steps = [[] for _ in range(n)]
@@ -229,6 +230,7 @@ class _Loop:
             self.sp.thickness * self.a_c[new])
         self.prev_delta[new], self.prev_force[new] = delta0, force0
         self.stale = ~new  # the other tips moved without a change of their own damage
+        self.any_stale = bool(self.stale.any())
         self.delta, self.force, self.k0 = delta, force, k0
 
     def paper_step(self):
@@ -330,26 +332,31 @@ class _Loop:
             else:
                 dn_step, p, g, d_new, da_c = self.paper_step()
             ends = 1.0 - d_new <= BREAK_TOLERANCE
-            d_new[ends] = 1.0
+            any_end = bool(ends.any())
+            if any_end:
+                d_new[ends] = 1.0
             self.da_c = da_c
             self.a_c = self.a_c + self.da_c
             self.D = d_new
-            if s.scheme != "consistent" or ends.any():
+            if s.scheme != "consistent" or any_end:
                 self.solver.set_damage(self.tips, d_new)
                 self.force_new = self.measure()
             force, delta, k0 = self.force_new
             self.prev_delta, self.prev_force = self.delta, self.force
             self.delta, self.force, self.k0 = delta, force, k0
-            self.stale[:] = False
+            if self.any_stale:
+                self.stale[:] = False
+                self.any_stale = False
             self.p, self.g = p, g
             self.steps_here += 1
             self.n_cycles += dn_step
             self.steps += 1
-            self.a_c[ends] = d
-            for k in np.flatnonzero(ends):
-                self.paths[k].append(int(self.tips[k]))
-                self.contact_steps[k].append(int(self.steps_here[k]))
-            self.steps_here[ends] = 0
+            if any_end:
+                self.a_c[ends] = d
+                for k in np.flatnonzero(ends):
+                    self.paths[k].append(int(self.tips[k]))
+                    self.contact_steps[k].append(int(self.steps_here[k]))
+                self.steps_here[ends] = 0
             a_rel = self.record(history, dn_step)
             if self.on_progress is not None and self.steps - last_report >= 200:
                 last_report = self.steps
@@ -360,7 +367,7 @@ class _Loop:
                 return f"N reached N_max = {s.n_max:g}"
             if self.steps >= s.max_steps:
                 return f"step count reached max_steps = {s.max_steps}"
-            if ends.any():
+            if any_end:
                 reason = self.advance_tips(ends)
                 if reason:
                     return reason

@@ -234,9 +234,10 @@ class ImplicitSolver:
         return ids, w, z
 
     def contact_displacements(self, contacts):
-        contacts = np.atleast_1d(np.asarray(contacts, np.int64))
+        if not (isinstance(contacts, np.ndarray) and contacts.dtype == np.int64):
+            contacts = np.atleast_1d(np.asarray(contacts, np.int64))
         ids, w, z = self._active_state()
-        if len(ids) == len(contacts) and np.array_equal(ids, contacts):
+        if len(ids) == len(contacts) and (ids == contacts).all():
             return z[0::2], z[1::2]  # the fatigue loop's query: exactly the active tips
         u = self.displacement()
         p = self._packing
