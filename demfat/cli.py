@@ -106,6 +106,8 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         typer.echo(f"{s.case_name}: {s.status} ({s.stop_reason})")
         typer.echo(f"  lattice      {s.n_particles} particles, {s.n_contacts} contacts, "
                    f"solver {s.solver}")
+        if s.solver_info:
+            typer.echo(f"  {s.solver:<12} {s.solver_info}")
         typer.echo(f"  steps        {s.steps}")
         typer.echo(f"  final N      {s.n_cycles:.6g} cycles")
         typer.echo(f"  final a/b    {s.a_rel:.4f}")

@@ -31,6 +31,7 @@ class RunSummary:
     n_contacts: int
     solver: str
     wall_time: float
+    solver_info: str = ""  #: explicit solver: sweeps and convergence
 
 
 def build_specimen(case: Case) -> Specimen:
@@ -95,8 +96,11 @@ def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSumma
         raise
     wall = time.perf_counter() - start
     per_contact = [n for tip in outcome.contact_steps for n in tip]
-    stats = {k: getattr(solver, k) for k in ("sweeps_total", "solves", "dt")
+    stats = {k: getattr(solver, k) for k in ("sweeps_total", "solves", "dt", "last_ratio")
              if hasattr(solver, k)}
+    info = (f"{stats['sweeps_total']} sweeps in {stats['solves']} solves "
+            f"({stats['sweeps_total'] / max(stats['solves'], 1):.0f} per solve), last "
+            f"unbalanced-force ratio {stats['last_ratio']:.2g}") if stats else ""
     writer.finish(outcome.status, outcome.stop_reason, outcome.damage, outcome.crack_paths,
                   outcome.contact_steps, **{f"solver_{k}": v for k, v in stats.items()},
                   wall_time=wall, final_N=outcome.n_cycles,
@@ -105,4 +109,4 @@ def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSumma
     return RunSummary(case.case.name, path, outcome.status, outcome.stop_reason, outcome.steps,
                       outcome.n_cycles, outcome.a_rel, float(last.get("first_ratio", np.nan)),
                       float(last.get("delta_ratio", np.nan)), specimen.packing.n_particles,
-                      specimen.packing.n_contacts, case.solver.kind, wall)
+                      specimen.packing.n_contacts, case.solver.kind, wall, info)
