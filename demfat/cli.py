@@ -69,8 +69,22 @@ class _Progress:
             self.bar.stop()
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt
+class _StopRequest:
+    """Ctrl-C / SIGTERM handler: the first signal asks the fatigue loop to stop after the
+    current step (it then writes what it computed, status interrupted); a second one stops at
+    once. A flag, not an exception raised at an arbitrary point, so numba and h5py are never
+    interrupted mid-call."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def is_set(self):
+        return self.requested
 
 
 @app.command()
@@ -81,19 +95,22 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         force: bool = typer.Option(False, "--force", help="Overwrite an existing result."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary.")):
     """Run the fatigue simulation of a case and write its HDF5 history."""
+    stop = _StopRequest()
     try:
-        signal.signal(signal.SIGTERM, _terminate)
+        signal.signal(signal.SIGINT, stop)
+        signal.signal(signal.SIGTERM, stop)
         from demfat.case import load_case
         from demfat.simulation import run_case
 
         case = load_case(case_file)
         sp = case.specimen
         if quiet:
-            summary = run_case(case, output, force)
+            summary = run_case(case, output, force, should_stop=stop.is_set)
         else:
             with _Progress(sp.crack_length / (sp.width / 2), case.fatigue.a_rel_max,
                            case.case.name) as progress:
-                summary = run_case(case, output, force, on_progress=progress)
+                summary = run_case(case, output, force, on_progress=progress,
+                                   should_stop=stop.is_set)
                 progress(summary.steps, summary.n_cycles, summary.a_rel, final=True)
     except InputError as exc:
         _fail(str(exc), 2)

@@ -128,15 +128,17 @@ class _History:
 
 
 def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: float,
-                on_records=None, on_progress=None, chunk: int = 4096) -> FatigueOutcome:
+                on_records=None, on_progress=None, chunk: int = 4096,
+                should_stop=None) -> FatigueOutcome:
     """Run the Sec. 3.2 loop on ``specimen`` with ``solver`` until a stop limit.
 
     ``on_records(dict of arrays)`` receives the history in blocks of rows; ``on_progress(steps,
-    N, a_rel)`` is called every few hundred steps. Ctrl-C ends the run with status
-    "interrupted"; a singular stiffness ends it with status "failed". Rows computed before
-    either are delivered.
+    N, a_rel)`` is called every few hundred steps; ``should_stop()``, if given, after every
+    step. Ctrl-C (KeyboardInterrupt) or ``should_stop()`` ends the run with status
+    "interrupted"; a solver failure ends it with status "failed". Rows computed before either
+    are delivered.
     """
-    loop = _Loop(specimen, solver, settings, delta_bar_intact, on_progress)
+    loop = _Loop(specimen, solver, settings, delta_bar_intact, on_progress, should_stop)
     history = _History(specimen.n_tips, chunk, on_records)
     start = time.perf_counter()
     try:
@@ -159,8 +161,10 @@ class _FinalFracture(Exception):
 
 
 class _Loop:
-    def __init__(self, specimen, solver, settings, delta_bar_intact, on_progress):
+    def __init__(self, specimen, solver, settings, delta_bar_intact, on_progress,
+                 should_stop=None):
         self.sp, self.solver, self.s = specimen, solver, settings
+        self.should_stop = should_stop
         self.dbar0 = delta_bar_intact
         self.on_progress = on_progress
         n = specimen.n_tips
@@ -363,6 +367,8 @@ class _Loop:
                 self.on_progress(self.steps, self.n_cycles, a_rel)
             if a_rel >= s.a_rel_max:
                 return f"a/b reached a_rel_max = {s.a_rel_max:g}"
+            if self.should_stop is not None and self.should_stop():
+                raise KeyboardInterrupt
             if self.n_cycles >= s.n_max:
                 return f"N reached N_max = {s.n_max:g}"
             if self.steps >= s.max_steps:

@@ -61,8 +61,13 @@ def intact_delta_bar(solver, specimen) -> float:
     return value
 
 
-def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSummary:
-    """Build the lattice, run the Sec. 3.2 fatigue loop and write the results file."""
+def run_case(case: Case, output=None, force=False, on_progress=None,
+             should_stop=None) -> RunSummary:
+    """Build the lattice, run the Sec. 3.2 fatigue loop and write the results file.
+
+    ``should_stop()`` is polled once per step (and after the set-up); when it returns True the
+    run ends with status interrupted, keeping what it computed.
+    """
     path = Path(output) if output is not None else case.output_path
     check_output(path, force)
     start = time.perf_counter()
@@ -81,8 +86,11 @@ def run_case(case: Case, output=None, force=False, on_progress=None) -> RunSumma
         # costs nothing; intact_delta_bar() is the general route.
         dbar0 = specimen.intact_delta_bar()
         writer.set_lattice_attrs(delta_bar_intact=dbar0)
+        if should_stop is not None and should_stop():
+            raise KeyboardInterrupt
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
-                              on_records=on_records, on_progress=on_progress)
+                              on_records=on_records, on_progress=on_progress,
+                              should_stop=should_stop)
     except (SolverFailure, KeyboardInterrupt) as exc:
         wall = time.perf_counter() - start
         status, reason = ("failed", str(exc)) if isinstance(exc, SolverFailure) else (
