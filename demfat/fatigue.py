@@ -205,7 +205,7 @@ class _Loop:
 
     def record(self, history, dn_step):
         """Append the current state as a history row; returns a / b."""
-        a_tip = self.sp.a0 + self.broken * self.sp.diameter + self.a_c
+        a_tip = self.a_tip()
         a = float(np.add.reduce(a_tip)) / len(a_tip)
         dbar = self.solver.delta_bar()
         i, h = history.row(), history.data
