@@ -3,7 +3,7 @@
 A case file has ``schema_version = 1`` and the tables [case], [specimen], [packing],
 [material], [paris], [loading], [fatigue], [solver] and [output]. Every key is declared once,
 below, with its type, unit, default and admissible range; that declaration drives the parsing,
-the error messages, the defaults written back into results, and the reference in the README.
+the error messages, the defaults written back into results, and docs/case-reference.md (`demfat reference`).
 Every problem is reported as one ``CaseError`` line naming the file and the key.
 """
 

@@ -34,7 +34,7 @@ def _version(value: bool):
 @app.callback()
 def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
                                        help="Print the version and exit.")):
-    """Fatigue crack growth in bonded-particle (DEM) models (Eq. numbers: see README)."""
+    """Fatigue crack growth in bonded-particle (DEM) models (Eq. numbers: see docs/model.md)."""
 
 
 class _Progress:
@@ -337,6 +337,21 @@ def validate(case_file: Path = typer.Argument(..., metavar="CASE.toml")):
     sp, n = case.specimen, case.n_particles
     typer.echo(f"{case_file}: ok ({case.case.name}: {sp.kind}, {n} particles, "
                f"result {case.output_path})")
+
+
+@app.command()
+def reference(output: Optional[Path] = typer.Option(None, "-o", "--output", metavar="FILE.md",
+                                                    help="Write here instead of stdout.")):
+    """Print the case-file reference (Markdown), generated from the schema."""
+    from demfat.reference import case_reference
+
+    text = case_reference()
+    if output is None:
+        typer.echo(text, nl=False)
+        return
+    from demfat.reference import write_reference
+
+    _guard(lambda: write_reference(output, text))
 
 
 def main():

@@ -1,4 +1,4 @@
-"""The HDF5 results file of a run (layout in the README, "Results file").
+"""The HDF5 results file of a run (layout in docs/results.md).
 
 The file is written as ``<name>.h5.partial`` while the run goes on, with the history appended
 in blocks and flushed, and renamed to ``<name>.h5`` when the run ends, whatever way it ends
@@ -202,7 +202,7 @@ def open_result(path, require_complete=True) -> Result:
         raise InputError(f"{path}: damaged or truncated result file ({_reason(exc)})") from None
 
 
-#: Datasets every result must hold besides the history (DESIGN: the results contract).
+#: Datasets every result must hold besides the history (the results contract of docs/results.md).
 _REQUIRED = ("input/case_toml", "input/resolved_toml", "lattice/positions", "lattice/radii",
              "lattice/contacts", "lattice/normals", "lattice/initial_damage")
 
