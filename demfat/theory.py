@@ -137,3 +137,47 @@ def beam_theory(depth, span, thickness, force, modulus, a0, a_end, paris_c, pari
     rate = paris_c * (k(a_hi) / k_ref) ** paris_m
     n_cycles = n_start + cumulative_simpson(1.0 / rate, x=a_hi, initial=0.0)
     return TheoryCurve(a_hi, n_cycles, du, delta_bar_uncracked, depth, n_start)
+
+
+def sent_factor(alpha):
+    """Geometry factor F(alpha), alpha = a/W, of a single-edge-cracked strip of width W under
+    uniform remote tension (ends free to rotate), K = sigma sqrt(pi a) F (Tada, Paris and Irwin,
+    The Stress Analysis of Cracks Handbook, 3rd ed. 2000, p. 52; 0.5 % for any alpha < 1):
+
+        F = sqrt(2/(pi alpha) tan(pi alpha/2)) (0.752 + 2.02 alpha
+            + 0.37 (1 - sin(pi alpha/2))^3) / cos(pi alpha/2).
+    """
+    a = np.asarray(alpha, float)
+    t = 0.5 * np.pi * a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.where(a > 0, np.sqrt(np.tan(t) / np.where(a > 0, t, 1.0)), 1.0)
+    return root * (0.752 + 2.02 * a + 0.37 * (1.0 - np.sin(t)) ** 3) / np.cos(t)
+
+
+def sent_k(a, width, sigma):
+    """SENT: K = sigma sqrt(pi a) F(a/W), Pa m^0.5 (a, W in m, sigma in Pa)."""
+    a = np.asarray(a, float)
+    return sigma * np.sqrt(np.pi * a) * sent_factor(a / width)
+
+
+def mt_k(a, width, sigma):
+    """Middle-crack tension M(T), central crack of half-length a in a plate of width W under
+    the remote stress sigma: K = sigma sqrt(pi a sec(pi a / W)) (Feddersen 1966; ASTM E647
+    Eq. for the M(T) specimen with sigma = P / (W B)), Pa m^0.5. E647 states it for
+    2a/W < 0.95."""
+    a = np.asarray(a, float)
+    return sigma * np.sqrt(np.pi * a / np.cos(np.pi * a / width))
+
+
+def ct_factor(alpha):
+    """ASTM E647 compact-tension factor f(alpha), alpha = a/W (a from the load line):
+    K = P / (B sqrt(W)) f, f = (2 + alpha)/(1 - alpha)^1.5 (0.886 + 4.64 alpha
+    - 13.32 alpha^2 + 14.72 alpha^3 - 5.6 alpha^4), valid for alpha >= 0.2."""
+    a = np.asarray(alpha, float)
+    poly = 0.886 + 4.64 * a - 13.32 * a**2 + 14.72 * a**3 - 5.6 * a**4
+    return (2.0 + a) / (1.0 - a) ** 1.5 * poly
+
+
+def ct_k(a, width, thickness, force):
+    """C(T): K = P / (B sqrt(W)) f(a/W), Pa m^0.5 (a, W, B in m, P in N)."""
+    return force / (thickness * np.sqrt(width)) * ct_factor(np.asarray(a, float) / width)

@@ -97,3 +97,46 @@ def test_beam_theory_against_adaptive_quadrature():
         du, _ = quad(lambda x: 2 * w * beam_k(x, h, s, w, f) ** 2 / (e * f), 0, a,
                      epsabs=0, epsrel=1e-10)
         assert float(np.interp(a, th.a, th.delta_bar)) == pytest.approx(1e-4 + du, rel=1e-6)
+
+
+def test_sent_factor_against_brown_srawley():
+    """Tada's SENT factor against the independent Brown & Srawley (1966) polynomial
+    F = 1.12 - 0.231 a + 10.55 a^2 - 21.72 a^3 + 30.39 a^4 (stated 0.5 % for a/W <= 0.6):
+    measured within 0.46 % for 0.15 <= a/W <= 0.6 (below 0.15 the polynomial's 1.12 and
+    linear term fall 1 % under the edge-crack limit); that limit 1.122."""
+    from demfat.theory import sent_factor
+
+    alpha = np.linspace(0.15, 0.6, 10)
+    brown = 1.12 - 0.231 * alpha + 10.55 * alpha**2 - 21.72 * alpha**3 + 30.39 * alpha**4
+    assert np.max(np.abs(sent_factor(alpha) / brown - 1)) < 6e-3
+    assert sent_factor(1e-9) == pytest.approx(1.122, rel=1e-6)
+    assert sent_factor(0.5) == pytest.approx(2.827, abs=1e-3)  # Tada's table: 2.827
+
+
+def test_mt_k_against_tada_isida_fit():
+    """Feddersen's secant formula against Tada's fit of Isida's series,
+    F = (1 - 0.025 x^2 + 0.06 x^4) sqrt(sec(pi x / 2)), x = 2a/W (0.1 % accurate): within
+    0.3 % for 2a/W <= 0.7 (measured 0.26 %); the Griffith limit sigma sqrt(pi a) for a small
+    crack."""
+    from demfat.theory import mt_k
+
+    w, sigma = 0.1, 1e6
+    x = np.linspace(0.05, 0.7, 14)
+    a = x * w / 2
+    tada = (1 - 0.025 * x**2 + 0.06 * x**4) * np.sqrt(1 / np.cos(np.pi * x / 2))
+    ratio = mt_k(a, w, sigma) / (sigma * np.sqrt(np.pi * a)) / tada
+    assert np.max(np.abs(ratio - 1)) < 3e-3
+    assert mt_k(1e-6 * w, w, sigma) == pytest.approx(sigma * np.sqrt(np.pi * 1e-6 * w),
+                                                     rel=1e-9)
+
+
+def test_ct_factor_against_the_standard_table():
+    """E647/E399 compact-tension factor against the standard's tabulated values
+    f(0.45) = 8.34, f(0.50) = 9.66, f(0.55) = 11.36, f(0.60) = 13.65 (ASTM E399 Table A4.1,
+    three figures); K scales as P / (B sqrt(W))."""
+    from demfat.theory import ct_factor, ct_k
+
+    for alpha, f in ((0.45, 8.34), (0.50, 9.66), (0.55, 11.36), (0.60, 13.65)):
+        assert ct_factor(alpha) == pytest.approx(f, abs=0.006)
+    assert ct_k(0.025, 0.05, 0.01, 1e3) == pytest.approx(1e3 / (0.01 * 0.05**0.5) * 9.6591,
+                                                         rel=1e-4)
