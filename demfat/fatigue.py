@@ -205,7 +205,6 @@ class _Loop:
         # Contact points sorted by x: the next-tip search looks only at a slab of them.
         self.by_x = np.argsort(self.points[:, 0], kind="stable")
         self.sorted_x = self.points[self.by_x, 0]
-        self.take_sweeps = getattr(solver, "take_sweeps", None)
         self.tip_move_time, self.tip_moves = 0.0, 0
         a_c0 = specimen.initial_a_c
         self.partial = np.zeros(n, np.bool_) if a_c0 is None else np.asarray(a_c0) > 0
@@ -270,7 +269,7 @@ class _Loop:
         h["delta_bar"][i], h["delta_ratio"][i] = dbar, self.dbar0 / dbar
         h["tip_a"][i], h["tip_D"][i], h["tip_a_c"][i] = a_tip, self.D, self.a_c
         h["tip_p"][i], h["tip_G"][i], h["tip_contact"][i] = self.p, self.g, self.tips
-        h["sweeps"][i] = self.take_sweeps() if self.take_sweeps is not None else 0
+        h["sweeps"][i] = self.solver.take_sweeps()
         return a / self.sp.ref_length
 
     def start(self, new):
@@ -381,7 +380,7 @@ class _Loop:
                       + ", ".join(f"{v:.4g}" for v in p) + " and G = "
                       + ", ".join(f"{v:.4g}" for v in g) + " J/m^2 of the tips, Eq. 13-14 "
                       "admit no positive damage increment; Sec. 3.2 does not apply beyond here")
-        tol = getattr(self.solver, "tolerance", None)
+        tol = self.solver.tolerance
         if tol is not None and tol > EXPLICIT_TOLERANCE:
             # p and G come from differences of successive equilibria (Sec. 3.2 b, c): an
             # equilibrium converged to tol can fake this at an early step.
@@ -411,7 +410,7 @@ class _Loop:
         self.record(history, 0.0)
         self.start(np.ones(len(self.tips), np.bool_))
         self.last_report = 0
-        compiled = s.scheme == "paper" and hasattr(self.solver, "tip_system")
+        compiled = s.scheme == "paper"
         while True:
             event = self.compiled_steps(history) if compiled else None
             if event is None:  # no compiled path for this solver or state: one step here

@@ -5,7 +5,7 @@ lies on the segment between the centres, at distance ``arm[:, 0]`` from p and ``
 from q. All lengths in metres.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +19,7 @@ class Packing:
     contacts: np.ndarray  #: (n_contacts, 2) particle indices p, q
     normals: np.ndarray  #: (n_contacts, 2) unit normals p -> q
     arms: np.ndarray  #: (n_contacts, 2) centre-to-contact-point distances of p and q, m
+    facets: np.ndarray  #: (n_contacts, 2, 2) end points of each bond's facet: the edge its two particles' Laguerre cells share, m
 
     @property
     def n_particles(self) -> int:
@@ -29,10 +30,30 @@ class Packing:
         return len(self.contacts)
 
     @property
+    def facet_length(self) -> np.ndarray:
+        """(n_contacts,) length of each bond's facet, m."""
+        return np.linalg.norm(self.facets[:, 1] - self.facets[:, 0], axis=1)
+
+    @property
     def contact_points(self) -> np.ndarray:
         """(n_contacts, 2) contact points, m."""
         p = self.contacts[:, 0]
         return self.positions[p] + self.normals * self.arms[:, :1]
+
+    @property
+    def tangents(self) -> np.ndarray:
+        """(n_contacts, 2) unit tangents t = (-n_y, n_x), the direction of each facet."""
+        return np.column_stack([-self.normals[:, 1], self.normals[:, 0]])
+
+    @property
+    def mean_diameter(self) -> float:
+        """Mean particle diameter, 2 r averaged over the particles, m."""
+        return float(2.0 * np.mean(self.radii))
+
+    #: (k, 2) (particle, dof) pairs whose fixing removes the packing's zero-energy modes
+    #: other than the rigid-body ones (dof 2 = theta): the square lattice's checkerboard
+    #: rotation; none for packings whose shear bonds resist every rotation pattern.
+    zero_modes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
 
 def square_packing(n_cols: int, n_rows: int, diameter: float) -> Packing:
@@ -41,6 +62,10 @@ def square_packing(n_cols: int, n_rows: int, diameter: float) -> Packing:
     Particle (row, col) has index ``row * n_cols + col`` and centre ((col + 1/2) d, (row + 1/2) d),
     so the packing fills [0, n_cols d] x [0, n_rows d]. Contacts join horizontal neighbours
     (normal +x) first, then vertical neighbours (normal +y); the contact point is the midpoint.
+    Each facet (the edge the two square Voronoi cells share) has length d, centred on the
+    contact point along t = (-n_y, n_x). With free rotations and no contact moment the lattice
+    has a zero-energy rotation mode besides the rigid ones, the checkerboard theta_i = +-1
+    (every r (theta_p + theta_q) vanishes): fixing theta of particle 0 removes it.
     """
     if n_cols < 1 or n_rows < 1 or diameter <= 0:
         raise ValueError("square_packing needs n_cols, n_rows >= 1 and diameter > 0")
@@ -58,4 +83,8 @@ def square_packing(n_cols: int, n_rows: int, diameter: float) -> Packing:
                          np.tile([0.0, 1.0], (len(vertical), 1))])
     radii = np.full(n_cols * n_rows, d / 2)
     arms = np.full((len(contacts), 2), d / 2)
-    return Packing(positions, radii, contacts, normals, arms)
+    points = positions[contacts[:, 0]] + normals * (d / 2)
+    half = 0.5 * d * np.column_stack([-normals[:, 1], normals[:, 0]])
+    facets = np.stack([points - half, points + half], axis=1)
+    return Packing(positions, radii, contacts, normals, arms, facets,
+                   zero_modes=np.array([[0, 2]], np.int64))

@@ -81,6 +81,10 @@ class ResultWriter:
         _dataset(g, "radii", pk.radii, "m", "particle radii")
         _dataset(g, "contacts", pk.contacts, "index", "particles p, q of each contact")
         _dataset(g, "normals", pk.normals, "1", "unit normal of each contact, p to q")
+        _dataset(g, "arms", pk.arms, "m", "centre-to-contact-point distances l_p, l_q of each "
+                                          "contact")
+        _dataset(g, "facet_length", pk.facet_length, "m", "length of each contact's facet, the "
+                                                          "edge its particles' cells share")
         _dataset(g, "kn", specimen.kn, "N/m", "intact normal stiffness k_n0 of each contact")
         _dataset(g, "ks", specimen.ks, "N/m", "intact shear stiffness k_s0 of each contact")
         _dataset(g, "initial_damage", specimen.damage0, "1", "damage D at N = 0")

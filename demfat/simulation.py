@@ -125,8 +125,7 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
         raise
     t_finish = time.perf_counter()
     per_contact = [n for tip in outcome.contact_steps for n in tip]
-    stats = {k: getattr(solver, k) for k in ("sweeps_total", "solves", "dt", "last_ratio")
-             if hasattr(solver, k)}
+    stats = solver.stats()
     info = (f"{stats['sweeps_total']} sweeps in {stats['solves']} solves "
             f"({stats['sweeps_total'] / max(stats['solves'], 1):.0f} per solve), last "
             f"unbalanced-force ratio {stats['last_ratio']:.2g}") if stats else ""

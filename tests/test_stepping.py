@@ -17,9 +17,10 @@ class _StepByStep:
         self._solver = solver
 
     def __getattr__(self, name):
-        if name == "tip_system":
-            raise AttributeError(name)
         return getattr(self._solver, name)
+
+    def tip_system(self, contacts):
+        return None
 
 
 def _history(sp, solver, **over):

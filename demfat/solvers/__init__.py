@@ -14,6 +14,8 @@ import numpy as np
 
 class Solver(Protocol):
     name: str
+    #: Unbalanced-force ratio an iterative solver converges to; None for an exact one.
+    tolerance: float | None
 
     def set_damage(self, contacts: np.ndarray, damage: np.ndarray) -> None: ...
 
@@ -29,6 +31,16 @@ class Solver(Protocol):
 
     def displacement(self) -> np.ndarray:
         """(n_particles, 3) u_x, u_y (m), theta (rad)."""
+
+    def take_sweeps(self) -> int:
+        """Iterations spent since the last call (explicit sweeps; 0 for a direct solver)."""
+
+    def tip_system(self, contacts: np.ndarray) -> tuple | None:
+        """The small linear system of the given contacts alone, for a compiled loop that
+        changes only them (see ``ImplicitSolver.tip_system``); None where not offered."""
+
+    def stats(self) -> dict:
+        """Counters for the run's summary and result attributes (empty when none)."""
 
 
 def make_solver(kind: str, specimen, options=None, density=2500.0) -> Solver:

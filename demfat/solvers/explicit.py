@@ -178,6 +178,15 @@ class ExplicitSolver:
         self._state[:, :3] = 0.0
         self._dirty = True
 
+    def tip_system(self, contacts):
+        """Not offered: every change goes through a relaxation of the whole lattice."""
+        return None
+
+    def stats(self):
+        """Sweeps, solves, time step and the last unbalanced-force ratio."""
+        return dict(sweeps_total=self.sweeps_total, solves=self.solves, dt=self.dt,
+                    last_ratio=self.last_ratio)
+
     def take_sweeps(self):
         """Sweeps since the last call (for the fatigue history)."""
         value = self.sweeps_total - self._taken

@@ -150,6 +150,7 @@ class ImplicitSolver:
     """Direct sparse LU (SuperLU) with two-level Woodbury updates for damage changes."""
 
     name = "implicit"
+    tolerance = None  #: exact equilibrium
 
     def __init__(self, packing, kn, ks, load, constraints, measure, damage):
         self._packing = packing
@@ -392,6 +393,13 @@ class ImplicitSolver:
             raise SingularStiffness("stiffness matrix became singular: part of the specimen is "
                                     f"free to move (update determinant {det:.1e})")
         return ids, w, z
+
+    def take_sweeps(self):
+        """No iterations: a direct solver."""
+        return 0
+
+    def stats(self):
+        return {}
 
     def tip_system(self, contacts):
         """The update of ``contacts`` (the crack tips) on the base as plain arrays, for a
