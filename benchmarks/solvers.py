@@ -27,11 +27,11 @@ import numpy as np
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.solvers.explicit import ExplicitSolver
 from demfat.solvers.implicit import ImplicitSolver
-from demfat.specimen import plate
+from demfat.specimen import square_plate
 
 
 def _plate(d_mm):
-    return plate(0.1, 0.16, 1.0, d_mm * 1e-3, 0.012, 1e6, 1e10, 1e10)
+    return square_plate(0.1, 0.16, 1.0, d_mm * 1e-3, 0.012, 1e6, 1e10, 1e10)
 
 
 def equilibrium(sp, make):
@@ -49,7 +49,7 @@ def fatigue(sp, make, steps=20):
     cold = getattr(solver, "last_sweeps", 0)
     settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, scheme="consistent", max_steps=steps)
     start = time.perf_counter()
-    outcome = run_fatigue(sp, solver, settings, sp.intact_delta_bar())
+    outcome = run_fatigue(sp, solver, settings, sp.delta_bar_intact)
     return solver, time.perf_counter() - start, outcome.steps, cold
 
 

@@ -4,9 +4,9 @@ The equilibrium of the lattice is linear, so along a crack path its energy relea
 does not depend on C or M. One model run gives the path; breaking its contacts one after
 another (exact solves, as `demfat compare compliance` does) gives the G of every contact, and
 the consistent scheme of Sec. 3.2 crosses contact j at that constant G in
-d / (C (sqrt(G_j E)/K_ref)^M) cycles (Eq. 16). So
+l_c,j / (C (sqrt(G_j E)/K_ref)^M) cycles (Eq. 16), l_c,j its extension length. So
 
-    N(a; C, M) = N0 + sum over the contacts up to a of d / (C (sqrt(G_j E)/K_ref)^M),
+    N(a; C, M) = N0 + sum over the contacts up to a of l_c,j / (C (sqrt(G_j E)/K_ref)^M),
 
 linear inside each contact, with N - N0 exactly proportional to 1/C. The cycle count of a
 test is exact and its crack length is measured, so the fit minimises the relative misfit of a
@@ -81,7 +81,7 @@ class GrowthModel:
     g: np.ndarray  #: J/m^2, per contact
     a_break: np.ndarray  #: crack length at the contact boundaries, m
     a_start: float  #: the initial crack a0 (+ a_c0), m
-    diameter: float
+    length: np.ndarray  #: l_c per contact, m
     modulus: float
     k_ref: float
     n_start: float
@@ -98,7 +98,7 @@ class GrowthModel:
         """N at the contact boundaries a_break, with N = N0 at the initial crack."""
         from demfat.compare import paris_cycles
 
-        n = paris_cycles(self.g, self.diameter, self.modulus, c, m, self.k_ref)
+        n = paris_cycles(self.g, self.length, self.modulus, c, m, self.k_ref)
         return self.n_start + n - np.interp(self.a_start, self.a_break, n)
 
 
@@ -118,8 +118,8 @@ def growth_model(case, a_max=None) -> GrowthModel:
                          f"this specimen has {specimen.n_tips}")
     settings = fatigue_settings(case)
     if a_max is not None:
-        a_rel = min(a_max / specimen.ref_length + 1.5 * specimen.diameter /
-                    specimen.ref_length, settings.a_rel_max)
+        a_rel = min((a_max + 1.5 * specimen.packing.mean_diameter) / specimen.ref_length,
+                    settings.a_rel_max)
         settings = dataclasses.replace(settings, a_rel_max=a_rel)
     solver = make_solver("implicit", specimen)
     outcome = run_fatigue(specimen, solver, settings, intact_delta_bar(solver, specimen))
@@ -131,9 +131,8 @@ def growth_model(case, a_max=None) -> GrowthModel:
         raise InputError(f"{case.source}: the model run broke no contact")
     curve = break_sequence(make_solver("implicit", specimen), specimen,
                            np.array([p[:n] for p in paths]))
-    d = specimen.diameter
     a_c0 = outcome.initial_tip.get("a_c", 0.0)
-    return GrowthModel(curve.g, specimen.a0 + d * np.arange(n + 1), specimen.a0 + a_c0, d,
+    return GrowthModel(curve.g, curve.a_break, float(specimen.a0[0]) + a_c0, curve.length,
                        case.material.E, case.paris.K_ref, case.fatigue.N0)
 
 

@@ -16,9 +16,9 @@ import numpy as np
 
 from demfat.case import parse_case
 from demfat.compliance import break_sequence
+from demfat.damage import paris_rate
 from demfat.errors import InputError
 from demfat.results import Result, write_group
-from demfat.specimen import beam_grid
 from demfat.theory import beam_k, beam_theory, plate_theory
 
 #: Crack lengths a/b of the comparison tables.
@@ -82,12 +82,10 @@ def result_case(result: Result):
     return parse_case(result.resolved_toml, f"{result.path}:/input/resolved_toml")
 
 
-def beam_dimensions(case):
-    """The beam's effective (whole-particle) depth and span, m."""
-    sp = case.specimen
-    g = beam_grid(sp.depth, sp.span, sp.length, case.packing.diameter, sp.crack_length,
-                  case.platen_width)
-    return g["depth"], g["span"]
+def beam_dimensions(result: Result):
+    """The beam's effective depth and span as built (after any rounding of the packing), m."""
+    la = result.lattice_attrs
+    return la["effective_depth"], la["effective_span"]
 
 
 def theory_curve(result: Result):
@@ -99,7 +97,7 @@ def theory_curve(result: Result):
     ref = case.ref_length
     a_end = min(max(result.history["a"][-1], sp.crack_length + 1e-9) * 1.02, 0.99 * ref)
     if case.is_beam:
-        depth, span = beam_dimensions(case)
+        depth, span = beam_dimensions(result)
         return beam_theory(depth, span, sp.thickness, case.loading.force, case.material.E,
                            sp.crack_length, a_end, pa.C, pa.M,
                            result.lattice_attrs["delta_bar_intact"], pa.K_ref,
@@ -108,11 +106,12 @@ def theory_curve(result: Result):
                         a_end, pa.C, pa.M, pa.K_ref, n_start=case.fatigue.N0)
 
 
-def formula_g(case, a):
-    """K^2/E of the case's LEFM formula at crack lengths ``a`` (m), J/m^2."""
+def formula_g(result, a):
+    """K^2/E of the LEFM formula of a result's case at crack lengths ``a`` (m), J/m^2."""
+    case = result_case(result)
     sp = case.specimen
     if case.is_beam:
-        depth, span = beam_dimensions(case)
+        depth, span = beam_dimensions(result)
         k = beam_k(a, depth, span, sp.thickness, case.loading.force)
     else:
         from demfat.theory import plate_k
@@ -198,11 +197,11 @@ def _loop_g(result, contacts):
     return out
 
 
-def paris_cycles(g, diameter, modulus, c, m, k_ref):
-    """N at the contact boundaries (0 at the first) when contact j is crossed at its constant
-    G_j: d / (C (sqrt(G_j E)/K_ref)^M) cycles each (Eq. 16)."""
-    rate = c * (np.asarray(g) * modulus / k_ref**2) ** (m / 2)
-    return np.concatenate([[0.0], np.cumsum(diameter / rate)])
+def paris_cycles(g, length, modulus, c, m, k_ref):
+    """N at the contact boundaries (0 at the first) when contact j, of extension length l_c,j,
+    is crossed at its constant G_j: l_c,j / (C (sqrt(G_j E)/K_ref)^M) cycles (Eq. 16)."""
+    rate = paris_rate(np.asarray(g, float), modulus, c, m, k_ref)
+    return np.concatenate([[0.0], np.cumsum(np.asarray(length, float) / rate)])
 
 
 def compliance_curve(result: Result) -> ComplianceCurve:
@@ -220,20 +219,20 @@ def compliance_curve(result: Result) -> ComplianceCurve:
     paths = np.array([p[:n] for p in paths])
     solver = make_solver(case.solver.kind, specimen)
     curve = break_sequence(solver, specimen, paths)
-    d, b = specimen.diameter, specimen.ref_length
+    b = specimen.ref_length
     pa, e = case.paris, case.material.E
     # Paris law (Eq. 16) over the lattice: while contact j breaks its G is constant (the
     # energy released is linear in a_c, Eq. 10-12 with the contact's constant p), so the crack
-    # crosses it in d / (C (sqrt(G_j E)/K_ref)^M) cycles, at a constant rate.
-    a_break = specimen.a0 + d * np.arange(0, n + 1)
-    n_cycles = paris_cycles(curve.g, d, e, pa.C, pa.M, pa.K_ref)
+    # crosses it in l_c / (C (sqrt(G_j E)/K_ref)^M) cycles, at a constant rate.
+    a_break = curve.a_break
+    n_cycles = paris_cycles(curve.g, curve.length, e, pa.C, pa.M, pa.K_ref)
     # N0 at the run's initial crack (a partly cracked first contact: the rest of it).
     a_start = float(result.history["a"][0])
     n_cycles = n_cycles - np.interp(a_start, a_break, n_cycles) + case.fatigue.N0
     dbar0 = result.lattice_attrs["delta_bar_intact"]
     return ComplianceCurve(curve.a_mid, curve.g, _loop_g(result, paths[0]), a_break,
                            dbar0 / curve.delta_bar, a_break, n_cycles, b,
-                           formula_g(case, curve.a_mid))
+                           formula_g(result, curve.a_mid))
 
 
 def compare_compliance(result: Result, write=True):

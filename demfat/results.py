@@ -90,8 +90,7 @@ class ResultWriter:
         _dataset(g, "initial_damage", specimen.damage0, "1", "damage D at N = 0")
         _dataset(g, "initial_tips", specimen.tips, "index", "tip contacts at N = 0")
         g.attrs.update(n_particles=pk.n_particles, n_contacts=pk.n_contacts,
-                       n_rows=specimen.n_rows, n_cols=specimen.n_cols,
-                       diameter=specimen.diameter, thickness=specimen.thickness,
+                       diameter=pk.mean_diameter, thickness=specimen.thickness,
                        a0=specimen.a0, ref_length=specimen.ref_length,
                        total_load=specimen.total_load,
                        **{f"effective_{k}": v for k, v in specimen.dimensions.items()})

@@ -11,7 +11,7 @@ from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.results import ResultWriter, check_output
 from demfat.solvers import make_solver
 from demfat.errors import SolverFailure
-from demfat.specimen import Specimen, beam, plate
+from demfat.specimen import Specimen, square_beam, square_plate
 
 
 @dataclass
@@ -47,15 +47,16 @@ class RunSummary:
 
 
 def build_specimen(case: Case) -> Specimen:
-    """The specimen a case describes (the plate of Sec. 4.1 or the beam of Sec. 4.2)."""
+    """The specimen a case describes (the plate of Sec. 4.1 or the beam of Sec. 4.2) on the
+    square packing of the case's diameter."""
     sp = case.specimen
     if case.is_beam:
         p = np.nan if sp.initial_p is None else sp.initial_p
-        return beam(sp.depth, sp.span, sp.length, sp.thickness, case.packing.diameter,
-                    sp.crack_length, case.loading.force, case.kn, case.ks, case.platen_width,
-                    p)
-    return plate(sp.width, sp.height, sp.thickness, case.packing.diameter, sp.crack_length,
-                 case.loading.sigma, case.kn, case.ks)
+        return square_beam(sp.depth, sp.span, sp.length, sp.thickness, case.packing.diameter,
+                           sp.crack_length, case.loading.force, case.kn, case.ks,
+                           case.platen_width, p)
+    return square_plate(sp.width, sp.height, sp.thickness, case.packing.diameter,
+                        sp.crack_length, case.loading.sigma, case.kn, case.ks)
 
 
 def fatigue_settings(case: Case) -> FatigueSettings:
@@ -103,7 +104,7 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
         t_setup = time.perf_counter() - start - t_build
         # The plate's closed form equals its intact solve to round-off (tested), and costs
         # nothing; intact_delta_bar() is the general route (the beam).
-        dbar0 = specimen.intact_delta_bar()
+        dbar0 = specimen.delta_bar_intact
         if dbar0 is None:
             dbar0 = intact_delta_bar(solver, specimen)
         writer.set_lattice_attrs(delta_bar_intact=dbar0)

@@ -1,32 +1,38 @@
-"""Specimens: a packing with its loads, supports or rigid-body constraints, initial crack and
-crack tips.
+"""Specimens: a packing with its loads, supports or rigid-body constraints, initial cracks and
+crack tips, all selected geometrically from the packing's arrays.
 
-The double-edge-cracked plate of Sec. 4.1 (Fig. 5a): width 2b, height h, thickness w, a square
-packing of diameter d, a crack line at mid-height made of the vertical contacts between the two
-middle rows, initial cracks of length a0 (broken contacts, D = 1) from both edges, and the
-maximum stress sigma of the 0 -> sigma cycle applied as forces sigma d w on every top-row
-particle (up) and bottom-row particle (down).
+The double-edge-cracked plate of Sec. 4.1 (Fig. 5a): width 2b, height h, thickness w, initial
+cracks of length a0 from both edges along mid-height, and the maximum stress sigma of the
+0 -> sigma cycle applied as forces on the particles of the top and bottom boundary layers.
 
 The single-edge-notched beam of Sec. 4.2 (Fig. 7a) in three-point bending: depth H, span S
-between the supports, total length L, a crack line made of the horizontal contacts of the
-mid-span column, an initial crack from the bottom of n broken contacts plus a partly cracked
-tip contact (a0 = n d + a_c0), the supports at the bottom particles nearest to +-S/2 and the
-load F shared by the top particles under a loading platen.
+between the supports, total length L, an initial crack from the bottom at mid-span (a0 = the
+broken bonds' l_c plus a partly cracked tip bond, a_c0), the supports at the bottom particles
+nearest to mid-span -+ S/2 and the load F shared by the top particles under a loading platen.
+
+A boundary layer is the particles whose centre lies within one radius of the outline's edge
+(the outline being the packing's bounding box of the discs): for the square lattice the top
+or bottom row. ``square_plate`` and ``square_beam`` build the square packing of Sec. 4 and add
+what only that lattice has: whole-particle dimensions and the intact plate's closed form.
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from demfat.cracks import segment_crack
 from demfat.packing import Packing, square_packing
+
+#: Relative slack of the geometric selections (a centre exactly one radius from an edge).
+SLACK = 1e-9
 
 
 @dataclass(frozen=True)
 class Specimen:
     """Everything a solver and the fatigue loop need to know about the structure."""
 
-    kind: str  #: "plate"
+    kind: str  #: "plate" or "beam"
     packing: Packing
     kn: np.ndarray  #: (n_contacts,) intact normal stiffness k_n0, N/m
     ks: np.ndarray  #: (n_contacts,) intact shear stiffness k_s0, N/m
@@ -35,153 +41,207 @@ class Specimen:
     measure: np.ndarray  #: (n_particles, 3) weights of the displacement measure delta_bar
     damage0: np.ndarray  #: (n_contacts,) damage at N = 0 (initial cracks at D = 1)
     tips: np.ndarray  #: (n_tips,) contact of each crack tip at N = 0
-    crack_lines: np.ndarray  #: (n_tips, n) contacts of each tip's straight crack line, edge first
-    a0: float  #: broken contacts' length of each initial crack (a partial tip adds a_c0), m
-    ref_length: float  #: length that normalises a (b for the plate), m
+    directions: np.ndarray  #: (n_tips, 2) unit crack direction e of each tip
+    a0: np.ndarray  #: (n_tips,) length of each initial crack to its last broken facet, m
+    #: (a partial crack's a_c0 comes on top)
+    ref_length: float  #: length that normalises a (b for the plate, H for the beam), m
     thickness: float  #: w, m
-    diameter: float  #: d, m
-    n_cols: int
-    n_rows: int
     total_load: float  #: resultant of the load on one side (plate: sigma 2b w; beam: F), N
     #: sub-particle extension a_c0 (m) of each tip contact at N = 0 (a partial initial crack)
     initial_a_c: np.ndarray | None = None
     #: p of Eq. 13 that gives the initial tip damage from a_c0; NaN: measured on the model
     initial_p: float = math.nan
-    #: effective dimensions after rounding to whole particles, name -> m
+    #: effective dimensions (after rounding to whole particles), name -> m
     dimensions: dict = field(default_factory=dict)
+    a_rel_name: str = "a/b"  #: how a/ref_length is named
+    #: closed form of the intact delta_bar, m, where the packing has one (the square plate)
+    delta_bar_intact: float | None = None
 
     @property
     def n_tips(self) -> int:
         return len(self.tips)
 
-    def intact_delta_bar(self) -> float | None:
-        """Closed form of the intact plate: delta_bar = (n_rows - 1) F / (n_cols k_n), m; None
-        for other specimens (their intact value comes from a solve).
 
-        Each of the n_cols vertical contact columns carries F / n_cols through n_rows - 1
-        contacts in series (Eq. 1, no lateral coupling since nu = 0 for k_s = k_n).
-        """
-        if self.kind != "plate":
-            return None
-        return (self.n_rows - 1) * self.total_load / (self.n_cols * float(self.kn[0]))
+def outline(packing):
+    """(x_min, y_min, x_max, y_max) of the discs, m."""
+    x, y, r = packing.positions[:, 0], packing.positions[:, 1], packing.radii
+    return float((x - r).min()), float((y - r).min()), float((x + r).max()), float((y + r).max())
 
 
-def plate(width: float, height: float, thickness: float, diameter: float, crack_length: float,
-          sigma: float, kn: float, ks: float) -> Specimen:
-    """Double-edge-cracked plate of Sec. 4.1 (all inputs SI; dimensions whole multiples of d)."""
-    d = float(diameter)
-    n_cols = int(round(width / d))
-    n_rows = int(round(height / d))
-    n0 = int(round(crack_length / d))
-    if n_rows < 2 or n_cols < 2 * n0 + 1:
-        raise ValueError("plate needs at least 2 rows and an intact ligament")
-    packing = square_packing(n_cols, n_rows, d)
-    n_h = n_rows * (n_cols - 1)  # horizontal contacts come first in square_packing
-    # Vertical contacts between rows r0 and r0 + 1 (the crack line) have index n_h + r0 n_cols + col.
-    r0 = n_rows // 2 - 1
-    line = n_h + r0 * n_cols + np.arange(n_cols)
-    left = line
-    right = line[::-1]
+def boundary_layer(packing, axis, edge):
+    """Particles whose centre lies within one radius of the line ``coordinate[axis] = edge``."""
+    distance = np.abs(packing.positions[:, axis] - edge)
+    return np.flatnonzero(distance <= packing.radii * (1 + SLACK))
+
+
+def nearest(packing, candidates, point):
+    """The particle of ``candidates`` whose centre is nearest to ``point``."""
+    d = np.linalg.norm(packing.positions[candidates] - np.asarray(point, float), axis=1)
+    return int(candidates[np.argmin(d)])
+
+
+def layer_forces(packing, layer, total, centre):
+    """Forces on the particles of a boundary layer summing to ``total`` (N) with their
+    resultant at x = ``centre`` (m), as a uniform stress on the edge has it: each particle's
+    share is its diameter 2 r_i (sigma d w on the square's rows), and where the layer's
+    diameter-weighted centre x_bar is off ``centre`` (a hex row shifted by d/2) a share
+    linear in x, F_i = total w_i [1 + (centre - x_bar)(x_i - x_bar) W / S] / W with
+    S = sum w_i (x_i - x_bar)^2, moves the resultant there without changing the sum, so that
+    the top and bottom loads form no couple.
+    """
+    w = 2.0 * packing.radii[layer]
+    force = total * w / w.sum()
+    x = packing.positions[layer, 0]
+    x_bar = float(np.sum(w * x) / w.sum())
+    if abs(centre - x_bar) > SLACK * np.ptp(x):
+        s = float(np.sum(w * (x - x_bar) ** 2))
+        force += total * (centre - x_bar) * w * (x - x_bar) / s
+    return force
+
+
+def _constraints(packing, rigid):
+    """The rigid-body constraints and those removing the packing's own zero-energy modes."""
+    return np.vstack([np.asarray(rigid, np.int64).reshape(-1, 2),
+                      packing.zero_modes]).astype(np.int64)
+
+
+def _cracks(packing, segments, partial=False):
+    cracks = [segment_crack(packing, a, b, partial) for a, b in segments]
     damage0 = np.zeros(packing.n_contacts)
-    damage0[left[:n0]] = 1.0
-    damage0[right[:n0]] = 1.0
-    half = (n_cols + 1) // 2
-    crack_lines = np.array([left[:half], right[:half]])
-    tips = np.array([left[n0], right[n0]])
+    for c in cracks:
+        damage0[c.broken] = 1.0
+    return cracks, damage0
 
-    top = np.arange((n_rows - 1) * n_cols, n_rows * n_cols)
-    bottom = np.arange(n_cols)
-    force = sigma * d * thickness
+
+def plate(packing: Packing, width: float, height: float, thickness: float,
+          crack_length: float, sigma: float, kn, ks) -> Specimen:
+    """Double-edge-cracked plate of Sec. 4.1 on ``packing`` (all inputs SI).
+
+    The cracks run from both side edges along mid-height, length ``crack_length`` each;
+    sigma width w is shared by the top layer (up) and by the bottom layer (down) in proportion
+    to the particles' diameters, and delta_bar is the mean u_y of the top layer minus that of
+    the bottom one. The load is self-equilibrated and moment-free, so the constraints (u_x,
+    u_y of the bottom-left particle, u_y of the bottom-right one, and the packing's own
+    zero-mode constraints) carry no reaction.
+    """
+    x0, y0, _, _ = outline(packing)
+    top = boundary_layer(packing, 1, y0 + height)
+    bottom = boundary_layer(packing, 1, y0)
+    if not len(top) or not len(bottom):
+        raise ValueError("plate: the packing has no particle at its top or bottom edge")
+    total = sigma * width * thickness
     load = np.zeros((packing.n_particles, 3))
-    load[top, 1] = force
-    load[bottom, 1] = -force
+    load[top, 1] = layer_forces(packing, top, total, x0 + width / 2)
+    load[bottom, 1] = -layer_forces(packing, bottom, total, x0 + width / 2)
     measure = np.zeros((packing.n_particles, 3))
-    measure[top, 1] = 1.0 / n_cols
-    measure[bottom, 1] = -1.0 / n_cols
-    # The load is self-equilibrated and moment-free, so these four constraints (two translations,
-    # the rigid rotation and the checkerboard rotation mode theta_i = +-1 of the lattice) carry no
-    # reaction.
-    constraints = np.array([[0, 0], [0, 1], [0, 2], [n_cols - 1, 1]])
+    measure[top, 1] = 1.0 / len(top)
+    measure[bottom, 1] = -1.0 / len(bottom)
+    left = nearest(packing, bottom, (x0, y0))
+    right = nearest(packing, bottom, (x0 + width, y0))
+    constraints = _constraints(packing, [[left, 0], [left, 1], [right, 1]])
+    yc = y0 + height / 2
+    cracks, damage0 = _cracks(packing, [((x0, yc), (x0 + crack_length, yc)),
+                                        ((x0 + width, yc), (x0 + width - crack_length, yc))])
     m = packing.n_contacts
     return Specimen(
-        kind="plate", packing=packing, kn=np.full(m, float(kn)), ks=np.full(m, float(ks)),
-        load=load, constraints=constraints, measure=measure, damage0=damage0, tips=tips,
-        crack_lines=crack_lines, a0=n0 * d, ref_length=width / 2, thickness=thickness,
-        diameter=d, n_cols=n_cols, n_rows=n_rows, total_load=sigma * width * thickness,
-        dimensions=dict(width=n_cols * d, height=n_rows * d, crack_length=n0 * d),
+        kind="plate", packing=packing, kn=np.broadcast_to(np.asarray(kn, float), m).copy(),
+        ks=np.broadcast_to(np.asarray(ks, float), m).copy(), load=load,
+        constraints=constraints, measure=measure, damage0=damage0,
+        tips=np.array([c.tip for c in cracks]),
+        directions=np.array([c.direction for c in cracks]),
+        a0=np.array([c.a0 for c in cracks]), ref_length=width / 2, thickness=thickness,
+        total_load=total,
+        dimensions=dict(width=width, height=height, crack_length=cracks[0].a0),
     )
 
 
-def beam_grid(depth, span, length, diameter, crack_length, platen_width=None):
-    """Whole-particle geometry of the beam: rows, columns, support and platen columns, and the
-    split a0 = n d + a_c0 of the initial crack.
+def square_plate(width, height, thickness, diameter, crack_length, sigma, kn, ks) -> Specimen:
+    """The plate on a square packing of diameter d (dimensions whole multiples of d), with
+    the intact closed form delta_bar = (n_rows - 1) F / (n_cols k_n): each of the n_cols
+    columns of vertical contacts carries F / n_cols through n_rows - 1 contacts in series
+    (Eq. 1, no lateral coupling since nu = 0 for k_s = k_n)."""
+    d = float(diameter)
+    n_cols, n_rows = int(round(width / d)), int(round(height / d))
+    n0 = int(round(crack_length / d))
+    if n_rows < 2 or n_cols < 2 * n0 + 1:
+        raise ValueError("plate needs at least 2 rows and an intact ligament")
+    sp = plate(square_packing(n_cols, n_rows, d), n_cols * d, n_rows * d, thickness, n0 * d,
+               sigma, kn, ks)
+    closed = (n_rows - 1) * sp.total_load / (n_cols * float(sp.kn[0]))
+    return replace(sp, delta_bar_intact=closed)
 
-    The column count is the nearest even number to L/d, so that the crack line (the contacts
-    between the two middle columns) lies at mid-span; the supports are the bottom particles
-    nearest to mid-span -+ S/2 (centres at (k + 1/2) d from mid-span), the platen covers the
-    top particles whose centres lie within half its width (default 2 d) of mid-span.
+
+def beam_grid(depth, span, length, diameter, crack_length, platen_width=None):
+    """Whole-particle geometry of the square beam: rows, columns, and the effective depth,
+    span, length, platen width and crack length.
+
+    The column count is the nearest even number to L/d, so that mid-span lies between two
+    columns; the supports are the bottom particles nearest to mid-span -+ S/2 (centres at
+    (k + 1/2) d from mid-span), the platen covers the top particles whose centres lie within
+    half its width (default 2 d) of mid-span.
     """
     d = float(diameter)
     n_rows = int(round(depth / d))
     n_cols = 2 * int(round(length / (2 * d)))
-    half = n_cols // 2
     k_support = max(int(round(span / (2 * d) - 0.5)), 0)  # centre at (k + 1/2) d
     platen = 2 * d if platen_width is None else float(platen_width)
     k_platen = max(int(math.floor(platen / (2 * d) - 0.5 + 1e-9)), 0)
-    ratio = crack_length / d
-    n0 = int(math.floor(ratio + 1e-9))
+    n0 = int(math.floor(crack_length / d + 1e-9))
     a_c0 = max(crack_length - n0 * d, 0.0)
     if a_c0 < 1e-9 * d:
         a_c0 = 0.0
-    return dict(n_rows=n_rows, n_cols=n_cols, half=half, k_support=k_support,
-                k_platen=k_platen, n0=n0, a_c0=a_c0,
-                depth=n_rows * d, length=n_cols * d, span=(2 * k_support + 1) * d,
-                platen_width=(2 * k_platen + 2) * d, crack_length=n0 * d + a_c0)
+    return dict(n_rows=n_rows, n_cols=n_cols, depth=n_rows * d, length=n_cols * d,
+                span=(2 * k_support + 1) * d, platen_width=(2 * k_platen + 2) * d,
+                crack_length=n0 * d + a_c0)
 
 
-def beam(depth: float, span: float, length: float, thickness: float, diameter: float,
-         crack_length: float, force: float, kn: float, ks: float, platen_width=None,
+def beam(packing: Packing, depth: float, span: float, length: float, thickness: float,
+         crack_length: float, force: float, kn, ks, platen_width: float,
          initial_p=math.nan) -> Specimen:
-    """Single-edge-notched beam in three-point bending (Sec. 4.2, Fig. 7a), all inputs SI.
+    """Single-edge-notched beam in three-point bending (Sec. 4.2, Fig. 7a) on ``packing``.
 
-    H, S and L are rounded to whole particles (``beam_grid``); ``dimensions`` holds the
-    effective values. The left support is pinned (u_x, u_y fixed), the right one a roller
-    (u_y). The load is not self-equilibrated, so these supports carry the reactions F/2 each.
-    A fourth constraint, theta of particle 0, removes the lattice's checkerboard rotation
-    mode (theta_i = +-1 alternating: every contact's r (theta_p + theta_q) vanishes, so it
-    costs no energy); the load has no moments, so this constraint carries no reaction.
-    delta_bar is the load-point deflection: the mean downward displacement of the platen
-    particles (the supports do not move), work-conjugate to F.
+    The left support is pinned (u_x, u_y fixed), the right one a roller (u_y); the load is
+    not self-equilibrated, so they carry the reactions F/2 each. The packing's zero-mode
+    constraints carry no reaction (the load has no moments). delta_bar is the load-point
+    deflection: the mean downward displacement of the platen particles (the supports do not
+    move), work-conjugate to F.
     """
-    d = float(diameter)
-    g = beam_grid(depth, span, length, d, crack_length, platen_width)
-    n_rows, n_cols, half = g["n_rows"], g["n_cols"], g["half"]
-    if n_rows < 2 or g["n0"] >= n_rows or half - 1 - g["k_support"] < 0:
-        raise ValueError("beam needs at least 2 rows, an intact ligament and supports inside")
-    packing = square_packing(n_cols, n_rows, d)
-    # Horizontal contacts come first in square_packing: (row r, cols c, c + 1) has index
-    # r (n_cols - 1) + c; the crack line joins the columns half - 1 and half.
-    line = np.arange(n_rows) * (n_cols - 1) + half - 1
-    n0 = g["n0"]
-    damage0 = np.zeros(packing.n_contacts)
-    damage0[line[:n0]] = 1.0
-    left = half - 1 - g["k_support"]
-    right = half + g["k_support"]
-    top = (n_rows - 1) * n_cols
-    platen = top + np.arange(half - 1 - g["k_platen"], half + 1 + g["k_platen"])
+    x0, y0, _, _ = outline(packing)
+    mid = x0 + length / 2
+    bottom = boundary_layer(packing, 1, y0)
+    top = boundary_layer(packing, 1, y0 + depth)
+    left = nearest(packing, bottom, (mid - span / 2, y0))
+    right = nearest(packing, bottom, (mid + span / 2, y0))
+    platen = top[np.abs(packing.positions[top, 0] - mid) <= platen_width / 2 * (1 + SLACK)]
+    if not len(platen) or left == right:
+        raise ValueError("beam: no particle under the platen, or the supports coincide")
     load = np.zeros((packing.n_particles, 3))
     load[platen, 1] = -force / len(platen)
     measure = np.zeros((packing.n_particles, 3))
     measure[platen, 1] = -1.0 / len(platen)
-    constraints = np.array([[left, 0], [left, 1], [right, 1], [0, 2]])
+    constraints = _constraints(packing, [[left, 0], [left, 1], [right, 1]])
+    (crack,), damage0 = _cracks(packing, [((mid, y0), (mid, y0 + crack_length))], True)
     m = packing.n_contacts
     return Specimen(
-        kind="beam", packing=packing, kn=np.full(m, float(kn)), ks=np.full(m, float(ks)),
-        load=load, constraints=constraints, measure=measure, damage0=damage0,
-        tips=np.array([line[n0]]), crack_lines=line[None, :], a0=n0 * d,
-        ref_length=n_rows * d, thickness=thickness, diameter=d, n_cols=n_cols, n_rows=n_rows,
-        total_load=float(force), initial_a_c=np.array([g["a_c0"]]),
-        initial_p=float(initial_p),
-        dimensions={k: g[k] for k in ("depth", "span", "length", "platen_width",
-                                      "crack_length")},
+        kind="beam", packing=packing, kn=np.broadcast_to(np.asarray(kn, float), m).copy(),
+        ks=np.broadcast_to(np.asarray(ks, float), m).copy(), load=load,
+        constraints=constraints, measure=measure, damage0=damage0, tips=np.array([crack.tip]),
+        directions=crack.direction[None, :], a0=np.array([crack.a0]), ref_length=depth,
+        thickness=thickness, total_load=float(force), initial_a_c=np.array([crack.a_c0]),
+        initial_p=float(initial_p), a_rel_name="a/H",
+        dimensions=dict(depth=depth, span=span, length=length, platen_width=platen_width,
+                        crack_length=crack.a0 + crack.a_c0),
     )
+
+
+def square_beam(depth, span, length, thickness, diameter, crack_length, force, kn, ks,
+                platen_width=None, initial_p=math.nan) -> Specimen:
+    """The beam on a square packing; H, S, L and the platen rounded to whole particles
+    (``beam_grid``), ``dimensions`` holding the effective values."""
+    d = float(diameter)
+    g = beam_grid(depth, span, length, d, crack_length, platen_width)
+    if g["n_rows"] < 2 or g["span"] >= g["length"]:
+        raise ValueError("beam needs at least 2 rows and its supports inside")
+    return beam(square_packing(g["n_cols"], g["n_rows"], d), g["depth"], g["span"],
+                g["length"], thickness, crack_length, force, kn, ks, g["platen_width"],
+                initial_p)

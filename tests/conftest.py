@@ -42,18 +42,45 @@ def history(path):
 
 @pytest.fixture
 def plate_factory():
-    from demfat.specimen import plate
+    from demfat.specimen import square_plate
 
     def make(diameter, **over):
         kw = dict(PLATE, **over)
-        return plate(kw["width"], kw["height"], kw["thickness"], diameter, kw["crack_length"],
-                     kw["sigma"], kw["kn"], kw["ks"])
+        return square_plate(kw["width"], kw["height"], kw["thickness"], diameter,
+                            kw["crack_length"], kw["sigma"], kw["kn"], kw["ks"])
 
     return make
+
+
+class StepByStep:
+    """The implicit solver without its tip system: the loop then steps through the Solver
+    interface only (the path every solver takes) instead of the compiled steps."""
+
+    def __init__(self, solver):
+        self._solver = solver
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+    def tip_system(self, contacts):
+        return None
+
+
+def crack_line(sp, k):
+    """Bonds along tip k's straight crack line, from the specimen's edge: those crossed by the
+    line through the tip contact's point along the tip's crack direction."""
+    from demfat.cracks import crossings
+
+    e = sp.directions[k]
+    extent = np.ptp(sp.packing.positions, axis=0).sum()
+    start = sp.packing.contact_points[sp.tips[k]] - 2 * extent * e
+    bonds, _ = crossings(sp.packing, start, e)
+    return bonds
 
 
 def rel(a, b):
     return abs(a - b) / abs(b)
 
 
-__all__ = ["ROOT", "CASES", "PLATE", "E", "run_cli", "one_line_error", "history", "rel", "np"]
+__all__ = ["ROOT", "CASES", "PLATE", "E", "run_cli", "one_line_error", "history", "rel", "np",
+           "crack_line", "StepByStep"]

@@ -4,13 +4,13 @@ lattice's G against the SENB formula, and the paper's case end to end (acceptanc
 import numpy as np
 import pytest
 
-from conftest import CASES, history, rel, run_cli
+from conftest import CASES, crack_line, history, rel, run_cli
 from demfat.case import load_case, parse_case
 from demfat.damage import damage_from_crack
 from demfat.fatigue import run_fatigue
 from demfat.simulation import build_specimen, fatigue_settings, intact_delta_bar
 from demfat.solvers.implicit import ImplicitSolver
-from demfat.specimen import beam
+from demfat.specimen import square_beam as beam
 
 BEAM_CASE = CASES / "beam_bazant_xu.toml"
 #: The paper's beam (Sec. 4.2) at d = 4 mm: 38 x 102 particles, fast.
@@ -81,7 +81,7 @@ def test_beam_statics_and_checkerboard_mode():
     assert abs(r[3 * left]) < 1e-9 * F and abs(r[3 * theta_p + 2]) < 1e-12 * F * 0.004
     # Supports symmetric about mid-span, the load on the two middle top particles.
     x = sp.packing.positions[:, 0]
-    mid = sp.n_cols * 0.004 / 2
+    mid = sp.dimensions["length"] / 2
     assert x[right] - mid == pytest.approx(mid - x[left])
     assert sp.dimensions["span"] == pytest.approx(x[right] - x[left])
     loaded = np.flatnonzero(sp.load[:, 1])
@@ -97,7 +97,7 @@ def test_beam_statics_and_checkerboard_mode():
                                           sp.ks, sp.damage0)
     n3 = 3 * pk.n_particles
     k = sps.coo_matrix((vals, (rows, cols)), shape=(n3, n3)).tocsr()
-    row, col = np.divmod(np.arange(pk.n_particles), sp.n_cols)
+    col, row = np.round(pk.positions.T / 0.004 - 0.5).astype(int)
     mode = np.zeros((pk.n_particles, 3))
     mode[:, 2] = (-1.0) ** (row + col)
     mode = mode.ravel()
@@ -123,7 +123,7 @@ def test_paper_beam_effective_dimensions():
     dims = {k: round(v * 1e3, 6) for k, v in sp.dimensions.items()}
     assert dims == dict(depth=152.0, span=382.0, length=408.0, platen_width=4.0,
                         crack_length=32.3)
-    assert (sp.n_rows, sp.n_cols) == (76, 204)
+    assert sp.packing.n_particles == 76 * 204
 
 
 @pytest.mark.parametrize("diameter, bounds", [(0.004, (0.985, 1.035)), (0.002, (0.97, 1.005))])
@@ -137,9 +137,9 @@ def test_lattice_g_against_the_senb_formula(diameter, bounds):
     sp = beam(**dict(COARSE, diameter=diameter))
     solver = ImplicitSolver.for_specimen(sp)
     h, s = sp.dimensions["depth"], sp.dimensions["span"]
-    n0 = round(sp.a0 / diameter)
+    n0 = round(sp.a0[0] / diameter)
     last = int(np.ceil(0.6 * h / diameter))
-    cc = break_sequence(solver, sp, [sp.crack_lines[0][n0:last]])
+    cc = break_sequence(solver, sp, [crack_line(sp, 0)[n0:last]])
     x = cc.a_mid / h
     ratio = (cc.g / (beam_k(cc.a_mid, h, s, W, F) ** 2 / E))[(x >= 0.2) & (x <= 0.6)]
     assert len(ratio) >= 0.35 * h / diameter
@@ -152,9 +152,9 @@ def _g_ratio(diameter, span, length, platen=0.004):
 
     sp = beam(**dict(COARSE, diameter=diameter, span=span, length=length, platen_width=platen))
     h, s = sp.dimensions["depth"], sp.dimensions["span"]
-    n0 = round(sp.a0 / diameter)
+    n0 = round(sp.a0[0] / diameter)
     cc = break_sequence(ImplicitSolver.for_specimen(sp), sp,
-                        [sp.crack_lines[0][n0:int(np.ceil(0.62 * h / diameter))]])
+                        [crack_line(sp, 0)[n0:int(np.ceil(0.62 * h / diameter))]])
     ratio = cc.g / (beam_k(cc.a_mid, h, s, W, F) ** 2 / E)
     return np.interp([0.22, 0.3, 0.4, 0.5, 0.6], cc.a_mid / h, ratio)
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from conftest import E, PLATE
+from conftest import E, PLATE, crack_line
 from demfat.compliance import break_sequence
 from demfat.solvers.implicit import ImplicitSolver
 from demfat.theory import plate_k
@@ -18,7 +18,7 @@ def test_lattice_g_matches_lefm(plate_factory, d, tolerance):
     sp = plate_factory(d, crack_length=a_start)
     solver = ImplicitSolver.for_specimen(sp)
     n0, n_end = round(a_start / d), round(0.8 * b / d) + 1
-    curve = break_sequence(solver, sp, sp.crack_lines[:, n0:n_end])
+    curve = break_sequence(solver, sp, [crack_line(sp, k)[n0:n_end] for k in range(2)])
     ratio = curve.g / (plate_k(curve.a_mid, b, PLATE["sigma"]) ** 2 / E)
     window = (curve.a_mid / b >= 0.16) & (curve.a_mid / b <= 0.8)
     assert window.sum() >= 0.6 * b / d - 2

@@ -42,7 +42,7 @@ def test_paper_rates_by_hand():
     p, g, rate_a, rate_d = paper_rates(
         np.array([d_prev]), np.array([f_prev]), np.array([d_cur]), np.array([f_cur]),
         np.array([k0]), np.array([da_c]), np.array([0.5e-3]), np.array([False]),
-        np.array([np.nan]), np.array([np.nan]), w, d, e, c, m, 1.0)
+        np.array([np.nan]), np.array([np.nan]), w, np.array([d]), e, c, m, 1.0)
     p_hand = -k0 * (d_cur - d_prev) / (f_cur - f_prev)
     g_hand = 0.5 * abs(d_prev * f_cur - d_cur * f_prev) / (w * da_c)
     assert p[0] == pytest.approx(p_hand) and g[0] == pytest.approx(g_hand)

@@ -14,7 +14,7 @@ from demfat.solvers.implicit import ImplicitSolver
 
 @pytest.fixture(scope="module")
 def plate_d4():
-    from demfat.specimen import plate
+    from demfat.specimen import square_plate as plate
 
     kw = PLATE
     return plate(kw["width"], kw["height"], kw["thickness"], 4e-3, kw["crack_length"],
@@ -27,7 +27,7 @@ def test_intact_plate(plate_d4):
     sp = plate_d4
     solver = ExplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
                             np.zeros(sp.packing.n_contacts), sp.thickness, tolerance=1e-6)
-    expected = (sp.n_rows - 1) * 4e-3 * PLATE["sigma"] / E
+    expected = (round(PLATE["height"] / 4e-3) - 1) * 4e-3 * PLATE["sigma"] / E
     assert rel(solver.delta_bar(), expected) < 1e-4
     assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 20_000
 
@@ -50,7 +50,7 @@ def test_non_convergence_fails_the_run_and_keeps_the_history(plate_d4):
     solver.delta_bar()  # the first equilibrium converges ...
     solver._max_sweeps = 5  # ... the next ones cannot
     rows = []
-    outcome = run_fatigue(sp, solver, FatigueSettings(E, 1e-12, 1.25, 1.0), sp.intact_delta_bar(),
+    outcome = run_fatigue(sp, solver, FatigueSettings(E, 1e-12, 1.25, 1.0), sp.delta_bar_intact,
                           on_records=rows.append)
     assert outcome.status == "failed" and "did not converge" in outcome.stop_reason
     assert sum(len(r["N"]) for r in rows) >= 1

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from conftest import E, PLATE, rel
+from conftest import E, PLATE, crack_line, rel
 from demfat.packing import square_packing
 from demfat.simulation import intact_delta_bar
 from demfat.solvers.implicit import ImplicitSolver
@@ -18,7 +18,7 @@ def test_intact_plate_displacement(plate_factory, d):
     n_rows = round(PLATE["height"] / d)
     expected = (n_rows - 1) * d * PLATE["sigma"] / E
     assert rel(solver.delta_bar(), expected) < 1e-9
-    assert rel(sp.intact_delta_bar(), expected) < 1e-12
+    assert rel(sp.delta_bar_intact, expected) < 1e-12
     # The four constraints only remove rigid-body modes: no reaction.
     assert np.abs(solver.reactions()).max() < 1e-9 * PLATE["sigma"] * d
 
@@ -29,7 +29,7 @@ def test_low_rank_restore_matches_intact_solve(plate_factory, d):
     sp = plate_factory(d)
     solver = ImplicitSolver.for_specimen(sp)
     cracked = solver.delta_bar()
-    assert rel(intact_delta_bar(solver, sp), sp.intact_delta_bar()) < 1e-9
+    assert rel(intact_delta_bar(solver, sp), sp.delta_bar_intact) < 1e-9
     assert rel(solver.delta_bar(), cracked) < 1e-12  # and the crack is back
 
 
@@ -92,7 +92,7 @@ def test_full_field_and_low_rank_paths_agree_with_rotation(plate_factory):
     import dataclasses
 
     sp = plate_factory(4e-3)
-    right = sp.crack_lines[1]
+    right = crack_line(sp, 1)
     damage0 = sp.damage0.copy()
     damage0[right[2]] = 0.0  # right crack one contact shorter than the left one
     sp = dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]))

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from conftest import crack_line
 from demfat.linalg import sparse_triangular_solve
 from demfat.solvers.implicit import ImplicitSolver, SparseFactor
 
@@ -74,7 +75,7 @@ def test_full_field_equals_direct_solve(plate_factory, symmetric):
     sp_ = plate_factory(4e-3)
     solver = ImplicitSolver.for_specimen(sp_)
     solver._k0._symmetric = symmetric
-    line = sp_.crack_lines
+    line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
     solver.set_damage(line[:, 3], 1.0)
     solver.commit()
     solver.set_damage(line[:, 4], 1.0)

@@ -5,6 +5,7 @@ import pytest
 
 from conftest import CASES, history, run_cli
 from demfat.case import load_case
+from demfat.results import open_result
 from demfat.theory import plate_theory
 
 
@@ -20,7 +21,7 @@ def plate_d2(tmp_path_factory):
     out = tmp_path_factory.mktemp("d2") / "plate_d2.h5"
     proc = run_cli("run", CASES / "plate_d2.toml", "-o", out, "--quiet")
     assert proc.returncode == 0, proc.stderr
-    return history(out), _theory(load_case(CASES / "plate_d2.toml"))
+    return dict(history(out), path=out), _theory(load_case(CASES / "plate_d2.toml"))
 
 
 def test_plate_d2_cycles_match_theory(plate_d2):
@@ -51,12 +52,13 @@ def test_plate_d2_history_is_consistent(plate_d2):
     same = h["tip_contact"][2:] == h["tip_contact"][1:-1]
     assert step_dd[same].max() <= 1e-3 * (1 + 1e-9)
     ends = np.flatnonzero(h["tip_D"][:, 0] == 1.0)
-    n_lat = h["lattice_attrs"]
     assert len(ends) == round((0.8 * 0.05 - 0.012) / 0.002)
-    line_row = n_lat["n_rows"] // 2 - 1
-    first_vertical = n_lat["n_rows"] * (n_lat["n_cols"] - 1)
-    cols = h["tip_contact"][ends, 0] - first_vertical - line_row * n_lat["n_cols"]
-    np.testing.assert_array_equal(cols, np.arange(6, 6 + len(ends)))
+    lattice = open_result(h["path"]).lattice
+    pos, pairs = lattice["positions"], lattice["contacts"][h["tip_contact"][ends, 0]]
+    points = 0.5 * (pos[pairs[:, 0]] + pos[pairs[:, 1]])  # equal discs: the midpoint
+    np.testing.assert_allclose(points[:, 1], 0.08, rtol=1e-12)  # mid-height
+    np.testing.assert_allclose(points[:, 0] / 0.002 - 0.5, np.arange(6, 6 + len(ends)),
+                               atol=1e-9)  # one column after another from the 7th
 
 
 @pytest.mark.parametrize("name, n_tol, ratio0", [("plate_d4", 0.05, 0.923),

@@ -12,7 +12,7 @@ import pytest
 import tomli_w
 import tomllib
 
-from conftest import CASES, history, run_cli
+from conftest import CASES, PLATE, history, run_cli
 from demfat.case import load_case
 from demfat.errors import SingularStiffness
 from demfat.fatigue import HISTORY
@@ -178,7 +178,7 @@ def test_solver_detects_a_loose_particle(plate_factory):
 
     sp = plate_factory(4e-3)
     solver = ImplicitSolver.for_specimen(sp)
-    particle = 5 * sp.n_cols + 7
+    particle = 5 * round(PLATE["width"] / 4e-3) + 7
     loose = np.flatnonzero((sp.packing.contacts == particle).any(axis=1))
     solver.set_damage(loose, 1.0)
     with pytest.raises(SingularStiffness):

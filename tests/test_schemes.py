@@ -8,7 +8,7 @@ import dataclasses
 
 import numpy as np
 
-from conftest import CASES, run_cli
+from conftest import CASES, crack_line, run_cli
 from demfat.compare import compare_compliance
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.results import open_result
@@ -63,7 +63,7 @@ def _asymmetric_plate(plate_factory):
     """Left crack 3 contacts, right crack 2 (d = 4 mm): the tips interact, p and G drift
     inside a contact."""
     sp = plate_factory(4e-3)
-    right = sp.crack_lines[1]
+    right = crack_line(sp, 1)
     damage0 = sp.damage0.copy()
     damage0[right[2]] = 0.0
     return dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
@@ -74,7 +74,7 @@ def _cycles_to_first_break(sp, scheme, cap, rtol):
     rows = []
     settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=cap, scheme=scheme,
                                step_control="fixed", rtol=rtol, a_rel_max=0.6)
-    run_fatigue(sp, ImplicitSolver.for_specimen(sp), settings, sp.intact_delta_bar(),
+    run_fatigue(sp, ImplicitSolver.for_specimen(sp), settings, sp.delta_bar_intact,
                 on_records=rows.append)
     n = np.concatenate([r["N"] for r in rows])
     damage = np.concatenate([r["tip_D"] for r in rows])

@@ -5,29 +5,16 @@ import dataclasses
 import numpy as np
 import pytest
 
+from conftest import StepByStep, crack_line
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.solvers.implicit import ImplicitSolver
-
-
-class _StepByStep:
-    """The implicit solver without its tip system: the loop then steps through the Solver
-    interface only (the path every solver takes)."""
-
-    def __init__(self, solver):
-        self._solver = solver
-
-    def __getattr__(self, name):
-        return getattr(self._solver, name)
-
-    def tip_system(self, contacts):
-        return None
 
 
 def _history(sp, solver, **over):
     rows = []
     settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, **dict(
         dict(dD_max=0.01, scheme="paper", step_control="fixed", a_rel_max=0.7), **over))
-    out = run_fatigue(sp, solver, settings, sp.intact_delta_bar(), on_records=rows.append,
+    out = run_fatigue(sp, solver, settings, sp.delta_bar_intact, on_records=rows.append,
                       chunk=200)
     return out, {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
 
@@ -40,13 +27,13 @@ def test_compiled_steps_equal_step_by_step(plate_factory, layout, control):
     a buffer of 200 rows makes the compiled loop flush mid-contact."""
     sp = plate_factory(4e-3)
     if layout == "asymmetric":
-        right = sp.crack_lines[1]
+        right = crack_line(sp, 1)
         damage0 = sp.damage0.copy()
         damage0[right[2]] = 0.0
         sp = dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
                                  a0=np.array([0.012, 0.008]))
     fast, hf = _history(sp, ImplicitSolver.for_specimen(sp), step_control=control)
-    slow, hs = _history(sp, _StepByStep(ImplicitSolver.for_specimen(sp)), step_control=control)
+    slow, hs = _history(sp, StepByStep(ImplicitSolver.for_specimen(sp)), step_control=control)
     assert fast.status == slow.status == "complete"  # a/b limit or final fracture
     assert fast.stop_reason == slow.stop_reason
     assert fast.steps == slow.steps > 400

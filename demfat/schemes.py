@@ -1,0 +1,137 @@
+"""The two integrations of Sec. 3.2 (``[fatigue] scheme``): one step of each, on the tips'
+state (``demfat.tips``).
+
+"paper" is (a)-(g) as written: dD = da_c (1 + p) / (l_c (1 + p a_c/l_c)^2) (Eq. 14). D(a_c)
+is concave, so the first-order increment over-predicts dD for the Paris da_c; U_c, and with
+it the next G = U_c / (w da_c), are then too large and the crack runs fast, by an error of
+first order in the step.
+
+"consistent" removes that error. When only tip contacts change, the rest of the lattice acts
+on a tip contact as one linear spring, so p is constant inside the contact (tested), and the
+exact solution of Eq. 14 through the current state (a_c,i, D_i) is Eq. 13 shifted,
+
+    D = D_i + D13(a_c) - D13(a_c,i),    D13(a_c) = 1 - (1 - a_c/l_c) / (1 + p a_c/l_c).
+
+Along it the contact's point moves on the line of slope -k0/p of Eq. 11 and releases
+U_c = (k0/2) dD delta_a delta_b between two states (Eq. 6 and the triangle of Sec. 3.2 b);
+divided by w da_c from the exact relation this is G = k0 delta_0^2 (1 + p) / (2 w l_c) for
+every step, the contact's compliance G (Eq. 9-12). Each step therefore (i) advances a_c by
+C (sqrt(G E)/K_ref)^M dN (Eq. 16) with the current p and G, (ii) sets D from the shifted
+Eq. 13, (iii) solves, and (iv) takes the step's own secant p and G from the two points
+(Sec. 3.2 a-c); if they differ from the values used by more than ``rtol`` the step is
+repeated with them (a predictor-corrector, which accounts for p and G drifting when several
+tips interact). With adaptive control the next dN grows or shrinks with the predictor's error.
+"""
+
+import numpy as np
+
+from demfat.damage import consistent_increment, paper_step
+
+#: Unbalanced-force ratio of the explicit solver fine enough for the Sec. 3.2 differences of
+#: equilibria (the paper scheme's plate_d4 then matches the implicit run to 0.1 %).
+EXPLICIT_TOLERANCE = 1e-8
+#: Consistent scheme: a step with a smaller damage increment keeps the tip's p and G.
+MIN_MEASURED_DD = 1e-3
+
+
+class FinalFracture(Exception):
+    """A tip's contact no longer sheds force as it is damaged: the ligament fails."""
+
+
+def unstable_reason(tips, solver, p, g):
+    """Why Sec. 3.2 stops applying: the tip whose p or G is inadmissible, or none."""
+    bad = np.flatnonzero(~(np.isfinite(p) & np.isfinite(g) & (g > 0) & (p > -1)))
+    if len(bad):
+        k = int(bad[0])
+        reason = (f"final fracture: the force of tip {k}'s contact ({tips.tips[k]}) no "
+                  f"longer drops as its damage grows (p = {p[k]:.4g}, G = {g[k]:.4g} "
+                  "J/m^2); the remaining ligament cannot shed load and Sec. 3.2 does not "
+                  "apply beyond here")
+    else:  # p and G admissible, yet Eq. 13-14 admit no further damage increment
+        reason = ("final fracture: with the measured p = "
+                  + ", ".join(f"{v:.4g}" for v in p) + " and G = "
+                  + ", ".join(f"{v:.4g}" for v in g) + " J/m^2 of the tips, Eq. 13-14 "
+                  "admit no positive damage increment; Sec. 3.2 does not apply beyond here")
+    tol = solver.tolerance
+    if tol is not None and tol > EXPLICIT_TOLERANCE:
+        # p and G come from differences of successive equilibria (Sec. 3.2 b, c): an
+        # equilibrium converged to tol can fake this at an early step.
+        reason += (f" (or the explicit solver's [solver] tolerance = {tol:g} is too loose "
+                   f"for Sec. 3.2's differences of equilibria: try {EXPLICIT_TOLERANCE:g})")
+    return reason
+
+
+def paper_rtol(settings):
+    return settings.rtol if settings.step_control == "adaptive" else 0.0
+
+
+def paper(tips, solver, s):
+    """Sec. 3.2 (a)-(f) as written: explicit rates, Eq. 14 increment. Returns dN, p, G, the
+    new damage, da_c and None (the solve after the step is the caller's)."""
+    out = paper_step(tips.prev_delta, tips.prev_force, tips.delta, tips.force, tips.k0,
+                     tips.da_c, tips.a_c, tips.D, tips.stale != 0.0, tips.p, tips.g,
+                     tips.sp.thickness, tips.ell, s.modulus, s.paris_c, s.paris_m, s.k_ref,
+                     s.dD_max, s.n_max - tips.n_cycles, paper_rtol(s))
+    if not out[0] >= 0:
+        raise FinalFracture(unstable_reason(tips, solver, out[1], out[2]))
+    return out + (None,)
+
+
+class Consistent:
+    """The consistent scheme's predictor-corrector step, and its adaptive step size."""
+
+    def __init__(self, settings):
+        self.s = settings
+        self.dn_next = np.inf
+
+    def reset(self):
+        """A new contact: the next step is sized by dD_max and the landing alone."""
+        self.dn_next = np.inf
+
+    def step(self, tips, solver):
+        """One step; returns dN, p and G used, the new damage, da_c and the solved
+        (F, delta, k0) at that damage."""
+        s, w = self.s, tips.sp.thickness
+        p_use = np.where(tips.fresh, tips.p_init, tips.p_secant)
+        g_use = np.where(tips.fresh, tips.g_init, tips.g_secant)
+        dn_target = min(self.dn_next, s.n_max - tips.n_cycles)
+        last_err = np.inf
+        for attempt in range(12):
+            dn, d_new, da_c, lands = consistent_increment(
+                tips.a_c, tips.D, p_use, g_use, tips.ell, s.modulus, s.paris_c, s.paris_m,
+                s.k_ref, s.dD_max, dn_target)
+            if not dn >= 0:
+                raise FinalFracture(unstable_reason(tips, solver, p_use, g_use))
+            d_new[lands] = 1.0
+            solver.set_damage(tips.tips, d_new)
+            force, delta, k0 = tips.measure(solver, d_new)
+            p_new = -k0 * (delta - tips.delta) / (force - tips.force)  # Sec. 3.2 (a)
+            g_new = 0.5 * np.abs(tips.delta * force - delta * tips.force) / (w * da_c)  # (b, c)
+            # A step too small to measure on (a tip finishing its contact) keeps the values
+            # it used: its secant p and G would be the solver's round-off or residual.
+            small = d_new - tips.D < MIN_MEASURED_DD
+            p_new[small], g_new[small] = p_use[small], g_use[small]
+            err = max(np.max(np.abs(g_new - g_use) / g_use),
+                      np.max(np.abs(p_new - p_use) / (1.0 + np.abs(p_use))))
+            if not np.isfinite(err) or np.any(p_new <= -1.0):
+                raise FinalFracture(unstable_reason(tips, solver, p_new, g_new))
+            if attempt == 0:
+                first_err = err
+            if err <= s.rtol:
+                break
+            diverging = err > last_err
+            if diverging or (attempt % 4 == 3 and s.step_control == "adaptive"):
+                dn_target = 0.5 * dn  # the secant values do not settle: a smaller step
+            elif attempt % 4 == 3:
+                break  # fixed steps: accept the converged-as-far-as-it-goes corrector
+            last_err = err
+            p_use, g_use = p_new, g_new  # corrector: the step's own secant p and G
+        # Shrink the next step only when the predictor missed; otherwise dD_max and the
+        # landing size it (a short landing step must not shrink the next contact's steps).
+        if s.step_control == "adaptive" and first_err > s.rtol:
+            self.dn_next = dn * max(0.2, 0.9 * s.rtol / first_err)
+        else:
+            self.dn_next = np.inf
+        tips.p_secant, tips.g_secant = p_new, g_new
+        tips.fresh[:] = False
+        return dn, p_use, g_use, d_new, da_c, (force, delta, k0)

@@ -1,0 +1,43 @@
+"""The next crack tip (Sec. 3.2, "Crack tips identification"), in any packing.
+
+When a tip's contact breaks, the next tip is the intact contact of largest tensile normal
+force whose contact point lies within ``SEARCH_RADIUS`` mean particle diameters of the broken
+contact's point. The candidates come from a slab of the contact points sorted by x (no
+spatial index to build or import at start-up), then the exact distance.
+"""
+
+import numpy as np
+
+#: Radius of the tip search, in mean particle diameters (Sec. 3.2: 4 d).
+SEARCH_RADIUS = 4.0
+
+
+class TipSearch:
+    """Candidates for the next tip around a broken contact."""
+
+    def __init__(self, specimen):
+        self.kn = specimen.kn
+        self.points = specimen.packing.contact_points
+        self.radius = SEARCH_RADIUS * specimen.packing.mean_diameter * (1 + 1e-9)
+        self.by_x = np.argsort(self.points[:, 0], kind="stable")
+        self.sorted_x = self.points[self.by_x, 0]
+
+    def near(self, contact):
+        """Contacts whose point lies within the search radius of ``contact``'s point."""
+        centre = self.points[contact]
+        lo = np.searchsorted(self.sorted_x, centre[0] - self.radius, side="left")
+        hi = np.searchsorted(self.sorted_x, centre[0] + self.radius, side="right")
+        slab = self.by_x[lo:hi]
+        return slab[np.linalg.norm(self.points[slab] - centre, axis=1) <= self.radius]
+
+    def next_tip(self, solver, damage, old, taken):
+        """Intact contact (D = 0, not in ``taken``) of largest tensile normal force
+        k_n delta_n near contact ``old``; None when no candidate is in tension."""
+        near = self.near(old)
+        cand = np.setdiff1d(near[damage[near] == 0.0], taken)
+        if not len(cand):
+            return None
+        dn, _ = solver.contact_displacements(cand)
+        fn = self.kn[cand] * dn
+        best = int(np.argmax(fn))
+        return int(cand[best]) if fn[best] > 0 else None
