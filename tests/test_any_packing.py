@@ -119,8 +119,8 @@ def test_compiled_and_step_by_step_paths_agree(kind):
     for k in hs:
         if k in ("tip_contact", "sweeps"):
             assert np.array_equal(hf[k], hs[k]), k
-        else:  # the tips' displacements by two routes, each within 1e-12 of a direct solve
-            np.testing.assert_allclose(hf[k], hs[k], rtol=1e-9, atol=0, err_msg=k)
+        else:  # the same arithmetic; the tips' displacements by two routes (measured 4e-16)
+            np.testing.assert_allclose(hf[k], hs[k], rtol=2e-15, atol=0, err_msg=k)
 
 
 def test_unequal_discs_use_their_arms():
