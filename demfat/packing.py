@@ -19,6 +19,7 @@ class Packing:
     contacts: np.ndarray  #: (n_contacts, 2) particle indices p, q
     normals: np.ndarray  #: (n_contacts, 2) unit normals p -> q
     arms: np.ndarray  #: (n_contacts, 2) centre-to-contact-point distances of p and q, m
+    facets: np.ndarray  #: (n_contacts, 2, 2) end points of each bond's facet: the edge its two particles' Laguerre cells share, m
 
     @property
     def n_particles(self) -> int:
@@ -27,6 +28,11 @@ class Packing:
     @property
     def n_contacts(self) -> int:
         return len(self.contacts)
+
+    @property
+    def facet_length(self) -> np.ndarray:
+        """(n_contacts,) length of each bond's facet, m."""
+        return np.linalg.norm(self.facets[:, 1] - self.facets[:, 0], axis=1)
 
     @property
     def contact_points(self) -> np.ndarray:
@@ -41,6 +47,8 @@ def square_packing(n_cols: int, n_rows: int, diameter: float) -> Packing:
     Particle (row, col) has index ``row * n_cols + col`` and centre ((col + 1/2) d, (row + 1/2) d),
     so the packing fills [0, n_cols d] x [0, n_rows d]. Contacts join horizontal neighbours
     (normal +x) first, then vertical neighbours (normal +y); the contact point is the midpoint.
+    Each facet (the shared edge of the two square cells) has length d along t = (-n_y, n_x),
+    centred on the contact point.
     """
     if n_cols < 1 or n_rows < 1 or diameter <= 0:
         raise ValueError("square_packing needs n_cols, n_rows >= 1 and diameter > 0")
@@ -58,4 +66,7 @@ def square_packing(n_cols: int, n_rows: int, diameter: float) -> Packing:
                          np.tile([0.0, 1.0], (len(vertical), 1))])
     radii = np.full(n_cols * n_rows, d / 2)
     arms = np.full((len(contacts), 2), d / 2)
-    return Packing(positions, radii, contacts, normals, arms)
+    mid = positions[contacts[:, 0]] + normals * (d / 2)
+    half = np.column_stack([-normals[:, 1], normals[:, 0]]) * (d / 2)
+    facets = np.stack([mid - half, mid + half], axis=1)
+    return Packing(positions, radii, contacts, normals, arms, facets)
