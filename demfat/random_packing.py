@@ -1,0 +1,337 @@
+"""Dense random packing of polydisperse discs: the advancing-front method, then bonding.
+
+Algorithm (Feng, Han & Owen 2003, "Filling domains with disks: an advancing front approach",
+Int. J. Numer. Meth. Engng 56:699-713). The front is a closed chain of discs, counter-clockwise,
+started from three mutually touching discs at the box centre. Repeatedly, the front disc P
+nearest the centre (here in the box-shaped distance max(|x - c_x|/h_x, |y - c_y|/h_y), so the
+front grows as a rectangle of the box's proportions) and its successor Q receive a new disc
+touching both, outside the front. If the new disc overlaps a front disc F, the front is
+shortened to P..F (F ahead of Q) or F..Q (F behind P), the discs cut out becoming interior,
+and the placement is tried again with the same radius. Every disc is placed touching two
+others, so the assembly is dense (2D packing fraction about 0.84 at d_max/d_min = 1.5) and
+connected. Growth stops once the whole front lies beyond the box by two largest diameters;
+the discs whose centre lies in the box are kept.
+
+Radii are uniform in [r_min, r_max] with r_max/r_min = ``size_ratio`` and mean d/2, drawn
+from PCG64(seed) through its raw 64-bit output (the top 53 bits as a double in [0, 1)), so
+the stream does not depend on numpy's distribution code. The kernel uses only +, -, *, / and
+sqrt (correctly rounded in IEEE 754), no threads and no fast-math, and ties are broken by
+index: one seed gives bit-identical arrays on any machine.
+
+Bonds join discs closer than the gap tolerance; discs left with fewer than two bonds (a disc
+with one bond and no contact moment can roll on it) are removed, repeatedly, and counted as
+rattlers; pieces cut off from the main body by the box edge are removed and counted as
+detached. A packing whose main body holds less than 99 % of the discs is refused.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from demfat._jit import JIT, njit
+from demfat.errors import InputError
+
+#: Default largest bonded gap between two discs, as a fraction of the mean diameter.
+GAP_TOLERANCE = 0.05
+#: Overlap below this fraction of the mean diameter counts as touching (round-off).
+TOUCH = 1e-9
+#: Smallest share of the discs the main body must hold.
+MAIN_BODY = 0.99
+
+
+@dataclass(frozen=True)
+class PackingStats:
+    """Figures of a generated packing (for the summary, ``demfat info`` and the result)."""
+
+    kind: str  #: "square", "hex" or "random"
+    n_particles: int
+    n_bonds: int
+    packing_fraction: float  #: disc area / area, away from the box edges
+    coordination: float  #: mean number of bonds per particle, 2 n_bonds / n_particles
+    rattlers: int = 0  #: discs removed for having fewer than two bonds
+    detached: int = 0  #: discs removed as pieces not bonded to the main body
+    seed: int | None = None
+
+
+def uniform_draws(seed: int, n: int) -> np.ndarray:
+    """n doubles uniform in [0, 1) from PCG64(seed): (raw >> 11) * 2^-53."""
+    raw = np.random.PCG64(seed).random_raw(n)
+    return (raw >> np.uint64(11)).astype(np.float64) * 2.0**-53
+
+
+@njit(**JIT)
+def _heap_push(key, val, size, k, v):
+    i = size
+    key[i] = k
+    val[i] = v
+    while i > 0:
+        parent = (i - 1) // 2
+        if key[parent] < key[i] or (key[parent] == key[i] and val[parent] < val[i]):
+            break
+        key[parent], key[i] = key[i], key[parent]
+        val[parent], val[i] = val[i], val[parent]
+        i = parent
+    return size + 1
+
+
+@njit(**JIT)
+def _heap_pop(key, val, size):
+    size -= 1
+    key[0] = key[size]
+    val[0] = val[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        small = i
+        for c in (left, left + 1):
+            if c < size and (key[c] < key[small] or (key[c] == key[small]
+                                                     and val[c] < val[small])):
+                small = c
+        if small == i:
+            return size
+        key[small], key[i] = key[i], key[small]
+        val[small], val[i] = val[i], val[small]
+        i = small
+
+
+@njit(**JIT)
+def _cell(x, y, grid):
+    """Grid cell of a point, clamped to the grid (monotone, so neighbours stay neighbours)."""
+    x0, y0, size, nx, ny = grid[0], grid[1], grid[2], int(grid[3]), int(grid[4])
+    i = min(max(int((x - x0) / size), 0), nx - 1)
+    j = min(max(int((y - y0) / size), 0), ny - 1)
+    return i, j
+
+
+@njit(**JIT)
+def _touching(p, q, r, pos, rad):
+    """Centre of a disc of radius r touching discs p and q, on the right of p -> q; if the
+    two are too far apart for that, the disc touching p on the line towards q."""
+    ex = pos[q, 0] - pos[p, 0]
+    ey = pos[q, 1] - pos[p, 1]
+    c = math.sqrt(ex * ex + ey * ey)
+    ex /= c
+    ey /= c
+    a = rad[p] + r
+    b = rad[q] + r
+    s = (a * a - b * b + c * c) / (2 * c)
+    h2 = a * a - s * s
+    if c >= a + b or h2 <= 0.0:
+        return pos[p, 0] + a * ex, pos[p, 1] + a * ey
+    h = math.sqrt(h2)
+    return pos[p, 0] + s * ex + h * ey, pos[p, 1] + s * ey - h * ex
+
+
+@njit(**JIT)
+def _overlaps(x, y, r, p, q, pos, rad, head, link, grid, r_max, touch, out):
+    """Discs other than p, q that a disc (x, y, r) overlaps by more than ``touch``; count."""
+    i0, j0 = _cell(x - r - r_max, y - r - r_max, grid)
+    i1, j1 = _cell(x + r + r_max, y + r + r_max, grid)
+    nx = int(grid[3])
+    n = 0
+    for j in range(j0, j1 + 1):
+        for i in range(i0, i1 + 1):
+            k = head[j * nx + i]
+            while k >= 0:
+                if k != p and k != q:
+                    dx = pos[k, 0] - x
+                    dy = pos[k, 1] - y
+                    reach = r + rad[k] - touch
+                    if dx * dx + dy * dy < reach * reach:
+                        out[n] = k
+                        n += 1
+                k = link[k]
+    return n
+
+
+@njit(**JIT)
+def _in(k, items, n):
+    for m in range(n):
+        if items[m] == k:
+            return True
+    return False
+
+
+@njit(**JIT)
+def advancing_front(radii, centre, half, stop, grid, touch):
+    """Feng-Han-Owen advancing front (see the module text) with the radii in order.
+
+    Returns (positions, n_placed, interior_clashes): the first n_placed rows of positions
+    are the discs; n_placed = -1 if the radii ran out.
+    """
+    n_max = len(radii)
+    pos = np.empty((n_max, 2))
+    nxt = np.full(n_max, -1, np.int64)
+    prv = np.full(n_max, -1, np.int64)
+    front = np.zeros(n_max, np.bool_)
+    hkey = np.empty(n_max)
+    hval = np.empty(n_max, np.int64)
+    head = np.full(int(grid[3]) * int(grid[4]), -1, np.int64)
+    link = np.full(n_max, -1, np.int64)
+    r_max = radii.max()
+    out = np.empty(int(4 * (3 * r_max / radii.min()) ** 2) + 16, np.int64)
+    nx = int(grid[3])
+    # Three mutually touching discs at the centre, counter-clockwise.
+    pos[0, 0], pos[0, 1] = centre[0], centre[1]
+    pos[1, 0], pos[1, 1] = centre[0] + radii[0] + radii[1], centre[1]
+    x, y = _touching(1, 0, radii[2], pos, radii)
+    pos[2, 0], pos[2, 1] = x, y
+    size = 0
+    for k in range(3):
+        nxt[k] = (k + 1) % 3
+        prv[k] = (k + 2) % 3
+        front[k] = True
+        i, j = _cell(pos[k, 0], pos[k, 1], grid)
+        link[k] = head[j * nx + i]
+        head[j * nx + i] = k
+        m = max(abs(pos[k, 0] - centre[0]) / half[0], abs(pos[k, 1] - centre[1]) / half[1])
+        size = _heap_push(hkey, hval, size, m, k)
+    n_front = 3
+    placed = 3
+    clashes = 0
+    while size > 0:
+        p = hval[0]
+        if not front[p]:
+            size = _heap_pop(hkey, hval, size)
+            continue
+        if hkey[0] > stop:
+            break
+        if placed == n_max:
+            return pos, -1, clashes
+        r = radii[placed]
+        q = nxt[p]
+        while True:
+            x, y = _touching(p, q, r, pos, radii)
+            n_hit = _overlaps(x, y, r, p, q, pos, radii, head, link, grid, r_max, touch, out)
+            if n_hit == 0:
+                break
+            # The nearest overlapping front disc along the front, ahead of q or behind p.
+            ahead, behind, hit, forward = nxt[q], prv[p], -1, True
+            for _ in range(n_front):
+                if _in(ahead, out, n_hit):
+                    hit = ahead
+                    break
+                if _in(behind, out, n_hit):
+                    hit, forward = behind, False
+                    break
+                ahead, behind = nxt[ahead], prv[behind]
+            if hit < 0 or n_front <= 3:
+                break
+            lo, hi = (p, hit) if forward else (hit, q)
+            k = nxt[lo]
+            while k != hi:
+                front[k] = False
+                n_front -= 1
+                k = nxt[k]
+            nxt[lo] = hi
+            prv[hi] = lo
+            p, q = lo, hi
+        if n_hit > 0:
+            # Clash with an interior disc: close p (rare; the radius is kept for the next try).
+            clashes += 1
+            if n_front <= 3:
+                return pos, placed, clashes
+            front[p] = False
+            n_front -= 1
+            nxt[prv[p]] = nxt[p]
+            prv[nxt[p]] = prv[p]
+            continue
+        k = placed
+        pos[k, 0], pos[k, 1] = x, y
+        nxt[p], prv[k], nxt[k], prv[q] = k, p, q, k
+        front[k] = True
+        n_front += 1
+        i, j = _cell(x, y, grid)
+        link[k] = head[j * nx + i]
+        head[j * nx + i] = k
+        m = max(abs(x - centre[0]) / half[0], abs(y - centre[1]) / half[1])
+        size = _heap_push(hkey, hval, size, m, k)
+        placed += 1
+    return pos, placed, clashes
+
+
+def prune(n, contacts):
+    """Particles kept after removing, repeatedly, those with fewer than two bonds, and then
+    every piece not bonded to the largest one: returns (keep mask, rattlers, detached)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    keep = np.ones(n, bool)
+    bonds = contacts
+    while True:
+        count = np.bincount(bonds.ravel(), minlength=n)
+        weak = keep & (count < 2)
+        if not weak.any():
+            break
+        keep &= ~weak
+        bonds = bonds[keep[bonds[:, 0]] & keep[bonds[:, 1]]]
+    rattlers = int(n - keep.sum())
+    graph = coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    sizes = np.bincount(label[keep], minlength=label.max() + 1)
+    main = keep & (label == np.argmax(sizes))
+    return main, rattlers, int(keep.sum() - main.sum())
+
+
+def random_packing(width: float, height: float, diameter: float, size_ratio: float = 1.5,
+                   seed: int = 0, gap_tolerance: float = GAP_TOLERANCE):
+    """Dense random packing of discs of mean diameter ``diameter`` (m) in [0, width] x
+    [0, height], radii uniform with r_max/r_min = ``size_ratio``; bonds between discs whose gap
+    is below ``gap_tolerance`` x diameter. Returns (Packing, PackingStats).
+
+    InputError if the bonded discs fall apart (main body below 99 % of the discs).
+    """
+    from demfat.hexagonal import bonded_packing, bonds_within
+
+    if not size_ratio >= 1:
+        raise ValueError("size_ratio must be >= 1")
+    r_mean = diameter / 2
+    r_min = 2 * r_mean / (1 + size_ratio)
+    r_max = size_ratio * r_min
+    margin = 2 * 2 * r_max
+    half = np.array([width / 2 + margin, height / 2 + margin])
+    centre = np.array([width / 2, height / 2])
+    size = 2 * r_max
+    extent = 2 * half + 8 * size
+    grid = np.array([centre[0] - extent[0] / 2, centre[1] - extent[1] / 2, size,
+                     math.ceil(extent[0] / size), math.ceil(extent[1] / size)])
+    n_guess = int(1.2 * (2 * half[0]) * (2 * half[1]) / (math.pi * r_mean**2)) + 100
+    while True:
+        radii = r_min + (r_max - r_min) * uniform_draws(seed, n_guess)
+        pos, placed, clashes = advancing_front(radii, centre, half, 1.0, grid, TOUCH * diameter)
+        if placed >= 0:
+            break
+        n_guess *= 2
+    pos, radii = pos[:placed], radii[:placed]
+    inside = ((pos[:, 0] >= 0) & (pos[:, 0] <= width) & (pos[:, 1] >= 0)
+              & (pos[:, 1] <= height))
+    pos, radii = pos[inside], radii[inside]
+    pairs = bonds_within(pos, 2 * r_max + gap_tolerance * diameter)
+    gap = (np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
+           - radii[pairs[:, 0]] - radii[pairs[:, 1]])
+    pairs = pairs[gap < gap_tolerance * diameter + TOUCH * diameter]
+    keep, rattlers, detached = prune(len(radii), pairs)
+    if keep.sum() < MAIN_BODY * len(radii):
+        raise InputError(f"random packing (seed {seed}): the bonded discs fall apart, the main "
+                         f"body holds {keep.sum()} of {len(radii)} discs; raise the gap "
+                         "tolerance")
+    index = np.cumsum(keep) - 1
+    pairs = index[pairs[keep[pairs[:, 0]] & keep[pairs[:, 1]]]]
+    pos, radii = pos[keep], radii[keep]
+    packing = bonded_packing(np.ascontiguousarray(pos), radii, pairs, (0.0, 0.0, width, height))
+    stats = PackingStats("random", packing.n_particles, packing.n_contacts,
+                         packing_fraction(pos, radii, (0.0, 0.0, width, height), 2 * r_max),
+                         2 * packing.n_contacts / packing.n_particles, rattlers, detached, seed)
+    return packing, stats
+
+
+def packing_fraction(positions, radii, box, inset):
+    """Disc area over area, counting the discs whose centre lies in ``box`` inset by
+    ``inset`` on every side (away from the edges, where the box cuts the discs)."""
+    x0, y0, x1, y1 = box[0] + inset, box[1] + inset, box[2] - inset, box[3] - inset
+    if x1 <= x0 or y1 <= y0:
+        x0, y0, x1, y1 = box
+    inner = ((positions[:, 0] >= x0) & (positions[:, 0] < x1) & (positions[:, 1] >= y0)
+             & (positions[:, 1] < y1))
+    return float(np.pi * (radii[inner] ** 2).sum() / ((x1 - x0) * (y1 - y0)))
