@@ -29,7 +29,7 @@ def _power_centres(x, w2, tri):
                             (m1[:, 0] * r2 - m2[:, 0] * r1) / det])
 
 
-def _clip(start, end, box):
+def clip_segments(start, end, box):
     """Liang-Barsky clipping of segments start -> end to box (x0, y0, x1, y1): returns the
     clipped end points and a mask of the segments that keep some part inside."""
     d = end - start
@@ -94,7 +94,7 @@ def laguerre_edges(positions, radii, box):
     b[ray] = a[ray] + 2 * far * u[ray]
     scaled_box = np.r_[(np.asarray(box[:2]) - centre) / scale,
                        (np.asarray(box[2:]) - centre) / scale]
-    p0, p1, keep = _clip(a, b, scaled_box)
+    p0, p1, keep = clip_segments(a, b, scaled_box)
     pairs = np.column_stack([lo[start], hi[start]])[keep]
     ends = np.stack([p0[keep], p1[keep]], axis=1) * scale + centre
     return pairs.astype(np.int64), ends

@@ -18,10 +18,16 @@ the stream does not depend on numpy's distribution code. The kernel uses only +,
 sqrt (correctly rounded in IEEE 754), no threads and no fast-math, and ties are broken by
 index: one seed gives bit-identical arrays on any machine.
 
-Bonds join discs closer than the gap tolerance; discs left with fewer than two bonds (a disc
-with one bond and no contact moment can roll on it) are removed, repeatedly, and counted as
-rattlers; pieces cut off from the main body by the box edge are removed and counted as
-detached. A packing whose main body holds less than 99 % of the discs is refused.
+Bonds join discs closer than the gap tolerance. Only the discs the bonds hold rigidly are
+kept: grown from the first three discs, a disc joins when it has two bonds to the discs
+already held (it was placed touching two earlier discs, so all but a few near the box edge
+join); the others (a disc with one bond, free of contact moment, can roll on it) are removed
+and counted as rattlers. A packing whose rigid body holds less than 99 % of the discs is
+refused.
+
+Measured (docs/packings.md): the structure is not quite stationary near the start of the
+growth: the mean coordination number is 4.30 within 20 mean diameters of the box centre and
+settles at 4.21-4.22 beyond 40.
 """
 
 import math
@@ -49,8 +55,8 @@ class PackingStats:
     n_bonds: int
     packing_fraction: float  #: disc area / area, away from the box edges
     coordination: float  #: mean number of bonds per particle, 2 n_bonds / n_particles
-    rattlers: int = 0  #: discs removed for having fewer than two bonds
-    detached: int = 0  #: discs removed as pieces not bonded to the main body
+    #: discs removed as not held rigidly by the bonds (fewer than two bonds to the main body)
+    rattlers: int = 0
     seed: int | None = None
 
 
@@ -146,6 +152,16 @@ def _overlaps(x, y, r, p, q, pos, rad, head, link, grid, r_max, touch, out):
 
 
 @njit(**JIT)
+def _metric(x, y, centre, half):
+    """Growth distance of a point: box-shaped max(|a|, |b|), or circular if half[2] > 0."""
+    a = (x - centre[0]) / half[0]
+    b = (y - centre[1]) / half[1]
+    if half[2] > 0:
+        return math.sqrt(a * a + b * b)
+    return max(abs(a), abs(b))
+
+
+@njit(**JIT)
 def _in(k, items, n):
     for m in range(n):
         if items[m] == k:
@@ -185,7 +201,7 @@ def advancing_front(radii, centre, half, stop, grid, touch):
         i, j = _cell(pos[k, 0], pos[k, 1], grid)
         link[k] = head[j * nx + i]
         head[j * nx + i] = k
-        m = max(abs(pos[k, 0] - centre[0]) / half[0], abs(pos[k, 1] - centre[1]) / half[1])
+        m = _metric(pos[k, 0], pos[k, 1], centre, half)
         size = _heap_push(hkey, hval, size, m, k)
     n_front = 3
     placed = 3
@@ -245,33 +261,63 @@ def advancing_front(radii, centre, half, stop, grid, touch):
         i, j = _cell(x, y, grid)
         link[k] = head[j * nx + i]
         head[j * nx + i] = k
-        m = max(abs(x - centre[0]) / half[0], abs(y - centre[1]) / half[1])
+        m = _metric(x, y, centre, half)
         size = _heap_push(hkey, hval, size, m, k)
         placed += 1
     return pos, placed, clashes
 
 
-def prune(n, contacts):
-    """Particles kept after removing, repeatedly, those with fewer than two bonds, and then
-    every piece not bonded to the largest one: returns (keep mask, rattlers, detached)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+@njit(**JIT)
+def _bootstrap(indptr, indices, seeds):
+    """Discs reached from the mutually bonded ``seeds`` by adding, one at a time, any disc
+    with at least two bonds to the discs already held."""
+    n = len(indptr) - 1
+    held = np.zeros(n, np.bool_)
+    count = np.zeros(n, np.int64)
+    queue = np.empty(n, np.int64)
+    tail = 0
+    for s in seeds:
+        held[s] = True
+        queue[tail] = s
+        tail += 1
+    head = 0
+    while head < tail:
+        i = queue[head]
+        head += 1
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if not held[j]:
+                count[j] += 1
+                if count[j] >= 2:
+                    held[j] = True
+                    queue[tail] = j
+                    tail += 1
+    return held
 
-    keep = np.ones(n, bool)
-    bonds = contacts
-    while True:
-        count = np.bincount(bonds.ravel(), minlength=n)
-        weak = keep & (count < 2)
-        if not weak.any():
-            break
-        keep &= ~weak
-        bonds = bonds[keep[bonds[:, 0]] & keep[bonds[:, 1]]]
-    rattlers = int(n - keep.sum())
-    graph = coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
-    sizes = np.bincount(label[keep], minlength=label.max() + 1)
-    main = keep & (label == np.argmax(sizes))
-    return main, rattlers, int(keep.sum() - main.sum())
+
+def rigid_body(n, contacts, near):
+    """Mask of the discs held rigidly by their bonds: grown from the bonded triangle nearest
+    disc ``near`` by adding every disc with two or more bonds to the discs held (a disc so
+    added has 3 dofs and 4 independent constraints, k_n and k_s on each bond). A disc with one
+    bond (it can roll on it with no contact moment), or a cluster hinged on one bond, is left
+    out. All False if no bonded triangle exists."""
+    from scipy.sparse import coo_matrix
+
+    ones = np.ones(len(contacts))
+    adjacency = coo_matrix((ones, (contacts[:, 0], contacts[:, 1])), shape=(n, n))
+    adjacency = (adjacency + adjacency.T).tocsr()
+    adjacency.sort_indices()
+    indptr, indices = adjacency.indptr.astype(np.int64), adjacency.indices.astype(np.int64)
+    # Discs by distance from ``near`` in bonds, and the first one with two bonded neighbours.
+    from scipy.sparse.csgraph import breadth_first_order
+
+    for i in breadth_first_order(adjacency, near, directed=False, return_predecessors=False):
+        nbrs = indices[indptr[i]:indptr[i + 1]]
+        for j in nbrs:
+            common = np.intersect1d(nbrs, indices[indptr[j]:indptr[j + 1]])
+            if len(common):
+                return _bootstrap(indptr, indices, np.array([i, j, common[0]], np.int64))
+    return np.zeros(n, bool)
 
 
 def random_packing(width: float, height: float, diameter: float, size_ratio: float = 1.5,
@@ -290,7 +336,7 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
     r_min = 2 * r_mean / (1 + size_ratio)
     r_max = size_ratio * r_min
     margin = 2 * 2 * r_max
-    half = np.array([width / 2 + margin, height / 2 + margin])
+    half = np.array([width / 2 + margin, height / 2 + margin, 0.0])
     centre = np.array([width / 2, height / 2])
     size = 2 * r_max
     extent = 2 * half + 8 * size
@@ -311,18 +357,20 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
     gap = (np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
            - radii[pairs[:, 0]] - radii[pairs[:, 1]])
     pairs = pairs[gap < gap_tolerance * diameter + TOUCH * diameter]
-    keep, rattlers, detached = prune(len(radii), pairs)
+    near = int(np.argmin(np.abs(pos - centre).max(1)))
+    keep = rigid_body(len(radii), pairs, near)
     if keep.sum() < MAIN_BODY * len(radii):
-        raise InputError(f"random packing (seed {seed}): the bonded discs fall apart, the main "
-                         f"body holds {keep.sum()} of {len(radii)} discs; raise the gap "
-                         "tolerance")
+        raise InputError(f"random packing (seed {seed}): the bonded discs fall apart, the "
+                         f"rigid main body holds {keep.sum()} of {len(radii)} discs; raise the "
+                         "gap tolerance")
     index = np.cumsum(keep) - 1
     pairs = index[pairs[keep[pairs[:, 0]] & keep[pairs[:, 1]]]]
     pos, radii = pos[keep], radii[keep]
     packing = bonded_packing(np.ascontiguousarray(pos), radii, pairs, (0.0, 0.0, width, height))
     stats = PackingStats("random", packing.n_particles, packing.n_contacts,
                          packing_fraction(pos, radii, (0.0, 0.0, width, height), 2 * r_max),
-                         2 * packing.n_contacts / packing.n_particles, rattlers, detached, seed)
+                         2 * packing.n_contacts / packing.n_particles,
+                         int(len(keep) - keep.sum()), seed)
     return packing, stats
 
 
