@@ -193,3 +193,64 @@ def _solve_free(packing, kn, ks, forces):
         raise failure
     return x
 
+
+
+def calibrate(packing, kind, thickness, E, nu=None, kn=None, ks=None, tol_nu=1e-4):
+    """Bond stiffnesses of ``packing`` (kind "square", "hex" or "random") for the plane-stress
+    targets E (Pa) and nu, or from explicit k_n, k_s (N/m; E and nu then measured).
+
+    random: nu(kappa) of the virtual uniaxial test on the packing itself is solved for kappa
+    by Brent's method (to ``tol_nu`` in nu), then E_c = E / E(kappa) at E_c = 1. InputError if
+    nu is outside what the packing reaches over KAPPA_RANGE (the message gives that range).
+    """
+    if kn is not None or ks is not None:
+        kn = kn if kn is not None else E * thickness
+        ks = ks if ks is not None else kn
+        E_c, kappa = kn / thickness, ks / kn
+        bond_n, bond_s = parallel_bond(packing, E_c, kappa, thickness)
+        if kind == "square":
+            E_m, nu_m = kn / thickness, 0.0
+        elif kind == "hex":
+            E_m, nu_m = hex_moduli(kn, ks, thickness)
+        else:
+            E_m, nu_m = uniaxial_test(packing, bond_n, bond_s, thickness)
+        return Calibration(bond_n, bond_s, E_c, kappa, E_m, nu_m, False)
+    nu = 0.0 if nu is None else nu
+    check_nu(kind, nu)
+    if kind == "square":
+        E_c, kappa, E_m, nu_m = E, 1.0, E, 0.0
+    elif kind == "hex":
+        k_n, k_s = hex_stiffness(E, nu, thickness)
+        E_c, kappa = k_n / thickness, k_s / k_n
+        E_m, nu_m = hex_moduli(k_n, k_s, thickness)
+    else:
+        E_c, kappa, E_m, nu_m = _random_targets(packing, thickness, E, nu, tol_nu)
+    bond_n, bond_s = parallel_bond(packing, E_c, kappa, thickness)
+    return Calibration(bond_n, bond_s, E_c, kappa, E_m, nu_m, True)
+
+
+def _random_targets(packing, thickness, E, nu, tol_nu):
+    """(E_c, kappa, E_model, nu_model) of a random packing: one root find on kappa, one
+    scaling of E_c (E is linear in E_c at fixed kappa)."""
+    from scipy.optimize import brentq
+
+    seen = {}
+
+    def test(kappa):
+        if kappa not in seen:
+            seen[kappa] = uniaxial_test(packing, *parallel_bond(packing, 1.0, kappa, thickness),
+                                        thickness)
+        return seen[kappa]
+
+    lo, hi = KAPPA_RANGE
+    nu_hi, nu_lo = test(lo)[1], test(hi)[1]
+    if not nu_lo <= nu <= nu_hi:
+        raise InputError(f"[material] nu = {nu:g}: out of reach of this random packing; "
+                         f"reachable {nu_lo:.3f} <= nu <= {nu_hi:.3f} (k_s/k_n from {hi:g} "
+                         f"down to {lo:g})")
+    # nu falls with kappa; brentq's xtol on kappa from the local slope gives tol_nu in nu.
+    slope = abs(nu_hi - nu_lo) / (hi - lo)
+    kappa = brentq(lambda k: test(k)[1] - nu, lo, hi, xtol=tol_nu / (4 * slope), rtol=1e-10)
+    E_1, nu_m = test(kappa)
+    E_c = E / E_1
+    return E_c, kappa, E_c * E_1, nu_m

@@ -107,13 +107,24 @@ class SpecimenSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class PackingSpec:
-    kind: str = param("particle arrangement", default="square", kind=str, choices=("square",))
-    diameter: float = param("particle diameter d", "m", gt=0)
+    kind: str = param("particle arrangement: 'square' lattice, 'hex' (triangular) lattice or "
+                      "'random' polydisperse discs (docs/packings.md)", default="square",
+                      kind=str, choices=("square", "hex", "random"))
+    diameter: float = param("particle diameter d (random: the mean diameter)", "m", gt=0)
+    size_ratio: float = param("random: d_max/d_min, radii uniform between", default=1.5, ge=1)
+    seed: int = param("random: seed of the radii; the same seed gives the same packing",
+                      default=0, kind=int, ge=0)
+    gap_tolerance: float = param("random: largest gap bonded between two discs, as a fraction "
+                                 "of the mean diameter", default=0.05, ge=0, lt=1)
 
 
 @dataclass(frozen=True, kw_only=True)
 class MaterialSpec:
-    E: float = param("Young's modulus E", "Pa", gt=0)
+    E: float = param("Young's modulus E (plane stress)", "Pa", gt=0)
+    nu: float | None = param("plane-stress Poisson's ratio the bond stiffnesses are calibrated "
+                             "to (square: 0 only; hex: 0 <= nu < 1/3; random: see "
+                             "docs/packings.md); required for hex and random unless kn is "
+                             "given", "", default=None, default_doc="0 (square)")
     kn: float | None = param("intact normal contact stiffness k_n0 (default E * thickness)",
                              "N/m", default=None, gt=0)
     ks: float | None = param("intact shear contact stiffness k_s0 (default E * thickness)",
@@ -262,6 +273,8 @@ class Case:
         sp, d = self.specimen, self.packing.diameter
         if self.is_beam:
             return round(sp.depth / d) * 2 * round(sp.length / (2 * d))
+        if self.packing.kind != "square":  # estimate: hex 0.907, random about 0.82 dense
+            return round(0.907 * sp.width * sp.height / (math.pi * d * d / 4))
         return round(sp.width / d) * round(sp.height / d)
 
     def resolved(self) -> dict:
@@ -280,7 +293,9 @@ class Case:
                 if value is None and name == "specimen" and f.name == "initial_p":
                     continue
                 if name == "material" and value is None:
-                    value = self.kn if f.name == "kn" else self.ks
+                    if self.packing.kind != "square":
+                        continue  # calibrated on the packing, not a case value
+                    value = {"kn": self.kn, "ks": self.ks, "nu": 0.0}[f.name]
                 if name == "fatigue" and f.name == "dD_max":
                     value = self.fatigue.step_cap
                 if name == "output" and f.name == "path" and not value:
@@ -393,6 +408,39 @@ def _check_geometry(source, case):
                         f"contact between the two cracks (a0 <= {(n_cols - 1) // 2 * d:g} m)")
 
 
+def _check_packing(source, case):
+    """The Poisson's ratio a packing can reach, and the keys that belong to random packings."""
+    from demfat.calibration import check_nu
+
+    kind, m = case.packing.kind, case.material
+    table = tomllib.loads(case.text).get("packing", {}) if case.text else {}
+    if kind != "random":
+        for key in ("size_ratio", "seed", "gap_tolerance"):
+            if key in table:
+                raise CaseError(f"{source}: [packing] {key}: a key of kind = 'random' only, "
+                                f"not of '{kind}'")
+    if m.nu is None and kind != "square" and m.kn is None:
+        raise CaseError(f"{source}: [material] nu: missing; expected a number: the "
+                        f"plane-stress Poisson's ratio a {kind} packing is calibrated to")
+    if m.nu is not None:
+        if m.kn is not None or m.ks is not None:
+            raise CaseError(f"{source}: [material] nu: not with kn/ks (explicit stiffnesses "
+                            "give E and nu as results, not targets)")
+        try:
+            check_nu(kind, m.nu)
+        except InputError as exc:
+            raise CaseError(f"{source}: {exc}") from None
+    if kind != "square" and not case.is_beam:
+        sp, d = case.specimen, case.packing.diameter
+        if min(sp.width, sp.height) < 4 * d:
+            raise CaseError(f"{source}: [specimen] width and height: expected at least 4 "
+                            f"diameters ({4 * d:g} m) for a {kind} packing")
+        if not sp.crack_length < sp.width / 2:
+            raise CaseError(f"{source}: [specimen] crack_length = {sp.crack_length:g} m leaves "
+                            f"no intact ligament; expected a0 < b = {sp.width / 2:g} m")
+        _check_size(source, d, case.n_particles, sp.width * sp.height)
+
+
 def _check_limits(source, case):
     """Checks common to every specimen: the stop limit beyond a0 and a usable case name."""
     ref = "H" if case.is_beam else "b"
@@ -459,9 +507,10 @@ def parse_case(text: str, source: str = "<case>") -> Case:
             raise CaseError(f"{source}: [{name}]: missing table")
         parts[name] = _section(source, name, cls, data.get(name, {}), kind)
     case = Case(**parts, source=source, text=text)
+    _check_packing(source, case)
     if case.is_beam:
         _check_beam_geometry(source, case)
-    else:
+    elif case.packing.kind == "square":
         _check_geometry(source, case)
     _check_limits(source, case)
     return case
