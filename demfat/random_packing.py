@@ -1,16 +1,17 @@
 """Dense random packing of polydisperse discs: the advancing-front method, then bonding.
 
 Algorithm (Feng, Han & Owen 2003, "Filling domains with disks: an advancing front approach",
-Int. J. Numer. Meth. Engng 56:699-713). The front is a closed chain of discs, counter-clockwise,
-started from three mutually touching discs at the box centre. Repeatedly, the front disc P
-nearest the centre (here in the box-shaped distance max(|x - c_x|/h_x, |y - c_y|/h_y), so the
-front grows as a rectangle of the box's proportions) and its successor Q receive a new disc
-touching both, outside the front. If the new disc overlaps a front disc F, the front is
-shortened to P..F (F ahead of Q) or F..Q (F behind P), the discs cut out becoming interior,
-and the placement is tried again with the same radius. Every disc is placed touching two
-others, so the assembly is dense (2D packing fraction about 0.84 at d_max/d_min = 1.5) and
-connected. Growth stops once the whole front lies beyond the box by two largest diameters;
-the discs whose centre lies in the box are kept.
+Int. J. Numer. Meth. Engng 56:699-713). The front is a chain of discs; a new disc is placed
+touching a front disc P and its successor Q, on the far side of the front. If it overlaps a
+front disc F, the front is shortened to P..F (F ahead of Q) or F..Q (F behind P), the discs
+cut out becoming interior, and the placement is tried again with the same radius. Every disc
+is placed touching two others, so the assembly is dense and connected. Feng et al. grow the
+front outwards from three discs, the disc nearest the origin first; here it grows upwards
+from a chain of touching discs resting on the box's bottom edge, the lowest front disc first:
+started from three discs the structure is not stationary (mean coordination number 4.30
+within 20 mean diameters of the start, 4.21 beyond 40), started from the line it is (4.20-4.22
+at every height, docs/packings.md). Front discs beyond the box's sides (by two largest
+diameters) or top stop growing; the discs whose centre lies in the box are kept.
 
 Radii are uniform in [r_min, r_max] with r_max/r_min = ``size_ratio`` and mean d/2, drawn
 from PCG64(seed) through its raw 64-bit output (the top 53 bits as a double in [0, 1)), so
@@ -19,15 +20,9 @@ sqrt (correctly rounded in IEEE 754), no threads and no fast-math, and ties are 
 index: one seed gives bit-identical arrays on any machine.
 
 Bonds join discs closer than the gap tolerance. Only the discs the bonds hold rigidly are
-kept: grown from the first three discs, a disc joins when it has two bonds to the discs
-already held (it was placed touching two earlier discs, so all but a few near the box edge
-join); the others (a disc with one bond, free of contact moment, can roll on it) are removed
-and counted as rattlers. A packing whose rigid body holds less than 99 % of the discs is
-refused.
-
-Measured (docs/packings.md): the structure is not quite stationary near the start of the
-growth: the mean coordination number is 4.30 within 20 mean diameters of the box centre and
-settles at 4.21-4.22 beyond 40.
+kept (``rigid_body``): the others (a disc with one bond, free of contact moment, can roll on
+it) are removed and counted as rattlers. A packing whose rigid body holds less than 99 % of
+the discs is refused.
 """
 
 import math
@@ -170,9 +165,18 @@ def _in(k, items, n):
 
 
 @njit(**JIT)
-def advancing_front(radii, centre, half, stop, grid, touch):
+def _walk(k, step):
+    return step[k] if k >= 0 else -1
+
+
+@njit(**JIT)
+def advancing_front(radii, seed, closed, centre, half, region, grid, touch):
     """Feng-Han-Owen advancing front (see the module text) with the radii in order.
 
+    ``seed`` (k, 2): centres of the first k discs (radii[:k]), a chain of touching discs that
+    is the first front, in order (closed: the last joins the first). The new disc of a front
+    pair p -> q goes on the right of p -> q. The front disc of least ``_metric`` grows first;
+    front discs whose centre lies outside ``region`` (x0, y0, x1, y1) no longer grow.
     Returns (positions, n_placed, interior_clashes): the first n_placed rows of positions
     are the discs; n_placed = -1 if the radii ran out.
     """
@@ -188,31 +192,26 @@ def advancing_front(radii, centre, half, stop, grid, touch):
     r_max = radii.max()
     out = np.empty(int(4 * (3 * r_max / radii.min()) ** 2) + 16, np.int64)
     nx = int(grid[3])
-    # Three mutually touching discs at the centre, counter-clockwise.
-    pos[0, 0], pos[0, 1] = centre[0], centre[1]
-    pos[1, 0], pos[1, 1] = centre[0] + radii[0] + radii[1], centre[1]
-    x, y = _touching(1, 0, radii[2], pos, radii)
-    pos[2, 0], pos[2, 1] = x, y
+    n_seed = len(seed)
     size = 0
-    for k in range(3):
-        nxt[k] = (k + 1) % 3
-        prv[k] = (k + 2) % 3
+    for k in range(n_seed):
+        pos[k, 0], pos[k, 1] = seed[k, 0], seed[k, 1]
+        nxt[k] = k + 1 if k + 1 < n_seed else (0 if closed else -1)
+        prv[k] = k - 1 if k > 0 else (n_seed - 1 if closed else -1)
         front[k] = True
         i, j = _cell(pos[k, 0], pos[k, 1], grid)
         link[k] = head[j * nx + i]
         head[j * nx + i] = k
-        m = _metric(pos[k, 0], pos[k, 1], centre, half)
-        size = _heap_push(hkey, hval, size, m, k)
-    n_front = 3
-    placed = 3
+        size = _heap_push(hkey, hval, size, _metric(pos[k, 0], pos[k, 1], centre, half), k)
+    n_front = n_seed
+    placed = n_seed
     clashes = 0
     while size > 0:
         p = hval[0]
-        if not front[p]:
+        if (not front[p] or nxt[p] < 0 or pos[p, 0] < region[0] or pos[p, 0] > region[2]
+                or pos[p, 1] < region[1] or pos[p, 1] > region[3]):
             size = _heap_pop(hkey, hval, size)
             continue
-        if hkey[0] > stop:
-            break
         if placed == n_max:
             return pos, -1, clashes
         r = radii[placed]
@@ -225,13 +224,13 @@ def advancing_front(radii, centre, half, stop, grid, touch):
             # The nearest overlapping front disc along the front, ahead of q or behind p.
             ahead, behind, hit, forward = nxt[q], prv[p], -1, True
             for _ in range(n_front):
-                if _in(ahead, out, n_hit):
+                if ahead >= 0 and _in(ahead, out, n_hit):
                     hit = ahead
                     break
-                if _in(behind, out, n_hit):
+                if behind >= 0 and _in(behind, out, n_hit):
                     hit, forward = behind, False
                     break
-                ahead, behind = nxt[ahead], prv[behind]
+                ahead, behind = _walk(ahead, nxt), _walk(behind, prv)
             if hit < 0 or n_front <= 3:
                 break
             lo, hi = (p, hit) if forward else (hit, q)
@@ -248,6 +247,9 @@ def advancing_front(radii, centre, half, stop, grid, touch):
             clashes += 1
             if n_front <= 3:
                 return pos, placed, clashes
+            if prv[p] < 0:
+                size = _heap_pop(hkey, hval, size)
+                continue
             front[p] = False
             n_front -= 1
             nxt[prv[p]] = nxt[p]
@@ -261,46 +263,58 @@ def advancing_front(radii, centre, half, stop, grid, touch):
         i, j = _cell(x, y, grid)
         link[k] = head[j * nx + i]
         head[j * nx + i] = k
-        m = _metric(x, y, centre, half)
-        size = _heap_push(hkey, hval, size, m, k)
+        size = _heap_push(hkey, hval, size, _metric(x, y, centre, half), k)
         placed += 1
     return pos, placed, clashes
 
 
 @njit(**JIT)
+def _hold(j, held, queue, tail):
+    """Mark disc j held and queue it; returns the new queue length."""
+    held[j] = True
+    queue[tail] = j
+    return tail + 1
+
+
+@njit(**JIT)
 def _bootstrap(indptr, indices, seeds):
-    """Discs reached from the mutually bonded ``seeds`` by adding, one at a time, any disc
-    with at least two bonds to the discs already held."""
+    """Discs held rigidly, grown from the mutually bonded ``seeds`` by two extensions of a
+    rigid body of discs pinned at their contact points: a disc with two bonds to the body
+    (3 dofs, 4 constraints), and two bonded discs with one bond each to the body (6 dofs,
+    6 constraints: a three-pin arch, rigid unless its pins are collinear)."""
     n = len(indptr) - 1
     held = np.zeros(n, np.bool_)
     count = np.zeros(n, np.int64)
     queue = np.empty(n, np.int64)
     tail = 0
     for s in seeds:
-        held[s] = True
-        queue[tail] = s
-        tail += 1
+        tail = _hold(s, held, queue, tail)
     head = 0
     while head < tail:
         i = queue[head]
         head += 1
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            if not held[j]:
-                count[j] += 1
-                if count[j] >= 2:
-                    held[j] = True
-                    queue[tail] = j
-                    tail += 1
+        for a in range(indptr[i], indptr[i + 1]):
+            j = indices[a]
+            if held[j]:
+                continue
+            count[j] += 1
+            if count[j] >= 2:
+                tail = _hold(j, held, queue, tail)
+                continue
+            for b in range(indptr[j], indptr[j + 1]):
+                k = indices[b]
+                if not held[k] and count[k] >= 1:
+                    tail = _hold(j, held, queue, tail)
+                    tail = _hold(k, held, queue, tail)
+                    break
     return held
 
 
 def rigid_body(n, contacts, near):
-    """Mask of the discs held rigidly by their bonds: grown from the bonded triangle nearest
-    disc ``near`` by adding every disc with two or more bonds to the discs held (a disc so
-    added has 3 dofs and 4 independent constraints, k_n and k_s on each bond). A disc with one
-    bond (it can roll on it with no contact moment), or a cluster hinged on one bond, is left
-    out. All False if no bonded triangle exists."""
+    """Mask of the discs held rigidly by their bonds (a bond pins two discs at its contact
+    point: k_n and k_s, no moment), grown from the bonded triangle nearest disc ``near`` by
+    the extensions of ``_bootstrap``. A disc with one bond (it can roll on it), or a cluster
+    hinged on one bond, is left out. All False if no bonded triangle exists."""
     from scipy.sparse import coo_matrix
 
     ones = np.ones(len(contacts))
@@ -320,6 +334,16 @@ def rigid_body(n, contacts, near):
     return np.zeros(n, bool)
 
 
+def base_chain(radii, x_start, x_end):
+    """Centres of a chain of touching discs resting on the line y = 0, from x_start down to
+    past x_end: radii[0], radii[1], ... in order (centre spacing 2 sqrt(r_i r_i+1))."""
+    x = [x_start]
+    while x[-1] > x_end:
+        i = len(x) - 1
+        x.append(x[-1] - 2 * math.sqrt(radii[i] * radii[i + 1]))
+    return np.column_stack([x, radii[:len(x)]])
+
+
 def random_packing(width: float, height: float, diameter: float, size_ratio: float = 1.5,
                    seed: int = 0, gap_tolerance: float = GAP_TOLERANCE):
     """Dense random packing of discs of mean diameter ``diameter`` (m) in [0, width] x
@@ -335,17 +359,21 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
     r_mean = diameter / 2
     r_min = 2 * r_mean / (1 + size_ratio)
     r_max = size_ratio * r_min
-    margin = 2 * 2 * r_max
-    half = np.array([width / 2 + margin, height / 2 + margin, 0.0])
-    centre = np.array([width / 2, height / 2])
+    margin = 4 * r_max
+    region = np.array([-margin, 0.0, width + margin, height + margin])
     size = 2 * r_max
-    extent = 2 * half + 8 * size
-    grid = np.array([centre[0] - extent[0] / 2, centre[1] - extent[1] / 2, size,
-                     math.ceil(extent[0] / size), math.ceil(extent[1] / size)])
-    n_guess = int(1.2 * (2 * half[0]) * (2 * half[1]) / (math.pi * r_mean**2)) + 100
+    x0, y0 = -margin - 4 * size, -4 * size
+    grid = np.array([x0, y0, size, math.ceil((width + 2 * margin + 8 * size) / size),
+                     math.ceil((height + margin + 8 * size) / size)])
+    # Growth from the base line y = 0 upwards: the front disc of least height first.
+    centre, half = np.zeros(2), np.array([np.inf, 1.0, 0.0])
+    n_guess = int(1.2 * (width + 4 * margin) * (height + 2 * margin) / (math.pi * r_mean**2))
+    n_guess += 1000
     while True:
         radii = r_min + (r_max - r_min) * uniform_draws(seed, n_guess)
-        pos, placed, clashes = advancing_front(radii, centre, half, 1.0, grid, TOUCH * diameter)
+        base = base_chain(radii, width + 2 * margin, -2 * margin)
+        pos, placed, clashes = advancing_front(radii, base, False, centre, half, region, grid,
+                                               TOUCH * diameter)
         if placed >= 0:
             break
         n_guess *= 2
@@ -357,7 +385,7 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
     gap = (np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
            - radii[pairs[:, 0]] - radii[pairs[:, 1]])
     pairs = pairs[gap < gap_tolerance * diameter + TOUCH * diameter]
-    near = int(np.argmin(np.abs(pos - centre).max(1)))
+    near = int(np.argmin(np.abs(pos[:, 0] - width / 2) + pos[:, 1]))
     keep = rigid_body(len(radii), pairs, near)
     if keep.sum() < MAIN_BODY * len(radii):
         raise InputError(f"random packing (seed {seed}): the bonded discs fall apart, the "
