@@ -29,10 +29,10 @@ from demfat.errors import InputError, SingularStiffness
 from demfat.facets import clip_segments
 
 #: Reachable plane-stress Poisson's ratios (lowest, highest; the highest excluded for hex).
-#: random: nu(kappa) over KAPPA_RANGE measured on packings with d_max/d_min = 1.5 and the
-#: default gap tolerance (docs/packings.md); the packing's own range is checked when it is
-#: calibrated.
-NU_RANGE = {"square": (0.0, 0.0), "hex": (0.0, 1.0 / 3.0), "random": (0.0, 0.30)}
+#: random: inside nu(kappa) over KAPPA_RANGE, 0.031-0.657 measured on a 200 x 200 packing with
+#: d_max/d_min = 1.5 and the default gap tolerance (docs/packings.md); the packing's own
+#: range is checked again when it is calibrated.
+NU_RANGE = {"square": (0.0, 0.0), "hex": (0.0, 1.0 / 3.0), "random": (0.05, 0.6)}
 #: Shear-to-normal stiffness ratios searched for a random packing.
 KAPPA_RANGE = (0.02, 1.0)
 #: Largest number of particles of the central window a random packing is calibrated on.

@@ -115,7 +115,7 @@ class PackingSpec:
     seed: int = param("random: seed of the radii; the same seed gives the same packing",
                       default=0, kind=int, ge=0)
     gap_tolerance: float = param("random: largest gap bonded between two discs, as a fraction "
-                                 "of the mean diameter", default=0.05, ge=0, lt=1)
+                                 "of the mean diameter", default=0.15, ge=0, lt=1)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -21,7 +21,7 @@ index: one seed gives bit-identical arrays on any machine.
 
 Bonds join discs closer than the gap tolerance. Only the discs the bonds hold rigidly are
 kept (``rigid_body``): the others (a disc with one bond, free of contact moment, can roll on
-it) are removed and counted as rattlers. A packing whose rigid body holds less than 99 % of
+it) are removed and counted as rattlers. A packing whose rigid body holds less than 90 % of
 the discs is refused.
 """
 
@@ -34,11 +34,12 @@ from demfat._jit import JIT, njit
 from demfat.errors import InputError
 
 #: Default largest bonded gap between two discs, as a fraction of the mean diameter.
-GAP_TOLERANCE = 0.05
+GAP_TOLERANCE = 0.15
 #: Overlap below this fraction of the mean diameter counts as touching (round-off).
 TOUCH = 1e-9
-#: Smallest share of the discs the main body must hold.
-MAIN_BODY = 0.99
+#: Smallest share of the discs the rigid main body must hold (the rattlers of a small box are
+#: a few per cent: 3 of 101 in 10 x 10 mean diameters).
+MAIN_BODY = 0.9
 
 
 @dataclass(frozen=True)
@@ -350,7 +351,7 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
     [0, height], radii uniform with r_max/r_min = ``size_ratio``; bonds between discs whose gap
     is below ``gap_tolerance`` x diameter. Returns (Packing, PackingStats).
 
-    InputError if the bonded discs fall apart (main body below 99 % of the discs).
+    InputError if the bonded discs fall apart (main body below 90 % of the discs).
     """
     from demfat.hexagonal import bonded_packing, bonds_within
 

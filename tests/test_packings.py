@@ -15,7 +15,7 @@ from demfat.facets import bond_facets, laguerre_edges
 from demfat.generators import build_packing
 from demfat.hexagonal import hex_packing
 from demfat.packing import square_packing
-from demfat.random_packing import random_packing
+from demfat.random_packing import GAP_TOLERANCE, random_packing
 
 D = 1e-3
 
@@ -91,7 +91,7 @@ def test_random_packing_is_dense_bonded_and_rigid(sample):
     assert rel(pk.radii.mean(), D / 2) < 0.02
     p, q = pk.contacts.T
     length = np.linalg.norm(pk.positions[q] - pk.positions[p], axis=1)
-    assert (length - pk.radii[p] - pk.radii[q]).max() < 0.05 * D * (1 + 1e-6)
+    assert (length - pk.radii[p] - pk.radii[q]).max() < GAP_TOLERANCE * D * (1 + 1e-6)
     assert np.bincount(pk.contacts.ravel(), minlength=pk.n_particles).min() >= 2
     graph = coo_matrix((np.ones(pk.n_contacts), (p, q)), shape=(pk.n_particles,) * 2)
     assert connected_components(graph, directed=False)[0] == 1
@@ -113,7 +113,7 @@ def test_random_packing_is_dense_bonded_and_rigid(sample):
 
 #: sha256 of positions, radii, contacts, normals, arms, facets of random_packing(0.02, 0.02,
 #: 1e-3, 1.5, seed=7), as generated on x86-64 Linux, numpy 2.4, numba 0.68, scipy 1.17.
-CHECKSUM = "f3bc8464035b0088bd6933fb6f5a1a05fd42ea3b6727ef6ca537f6178d5e415a"
+CHECKSUM = "a6a3f5f93a4914b6d7d6b3fe8b8720ee32ac5c6191f3ea22a9ac19ce2f89c976"
 
 
 def _digest(pk):

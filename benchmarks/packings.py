@@ -1,0 +1,64 @@
+"""Whole-process wall time and peak memory of generating random packings (and a hex one).
+
+Each generation runs in a fresh process (numba caches warm: one untimed warm-up run first),
+the median of ``--repeat`` runs is printed with the packing's figures. The baseline, in the
+same command, is a process that only imports the generator.
+
+    python benchmarks/packings.py [--repeat 3] [--particles 100000]
+"""
+
+import argparse
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+BASELINE = [sys.executable, "-c", "import demfat.random_packing, demfat.hexagonal"]
+#: Area per disc at d = 1 mm, d_max/d_min = 1.5: pi E[r^2] / packing fraction 0.82, m^2.
+AREA_PER_DISC = math.pi * (0.5e-3**2 + (0.2e-3) ** 2 / 12) / 0.82
+
+
+def measure(cmd):
+    """Wall time (s), peak resident memory (MiB) and stdout of one child process."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - start
+    out = proc.stdout.read()
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"failed: {' '.join(map(str, cmd))}\n{proc.stderr.read()}")
+    return wall, usage.ru_maxrss / 1024, out.strip()
+
+
+def generate(kind, side, seed):
+    call = (f"random_packing({side}, {side}, 1e-3, 1.5, {seed})" if kind == "random" else
+            f"(hex_packing({side}, {side}, 1e-3), None)")
+    code = ("from demfat.random_packing import random_packing\n"
+            "from demfat.hexagonal import hex_packing\n"
+            f"pk, stats = {call}\nprint(pk.n_particles, pk.n_contacts, stats)")
+    return [sys.executable, "-c", code]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--particles", type=int, default=100_000)
+    args = parser.parse_args()
+    side = round(math.sqrt(args.particles * AREA_PER_DISC), 4)
+    measure(generate("random", 0.02, 1))  # warm the numba cache
+    base = [measure(BASELINE)[:2] for _ in range(args.repeat)]
+    print(f"baseline (import only): {statistics.median(w for w, _ in base):.2f} s, "
+          f"{statistics.median(m for _, m in base):.0f} MiB")
+    for kind in ("random", "hex"):
+        runs = [measure(generate(kind, side, seed)) for seed in range(1, args.repeat + 1)]
+        wall = statistics.median(r[0] for r in runs)
+        rss = statistics.median(r[1] for r in runs)
+        print(f"{kind} {side} m x {side} m: {wall:.2f} s (runs "
+              f"{', '.join(f'{r[0]:.2f}' for r in runs)}), peak RSS {rss:.0f} MiB")
+        print(f"  {runs[0][2]}")
+
+
+if __name__ == "__main__":
+    main()
