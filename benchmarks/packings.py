@@ -9,27 +9,14 @@ same command, is a process that only imports the generator.
 
 import argparse
 import math
-import os
 import statistics
-import subprocess
 import sys
-import time
+
+from plates import measure  # wall time and peak RSS of a child process
 
 BASELINE = [sys.executable, "-c", "import demfat.random_packing, demfat.hexagonal"]
 #: Area per disc at d = 1 mm, d_max/d_min = 1.5: pi E[r^2] / packing fraction 0.82, m^2.
 AREA_PER_DISC = math.pi * (0.5e-3**2 + (0.2e-3) ** 2 / 12) / 0.82
-
-
-def measure(cmd):
-    """Wall time (s), peak resident memory (MiB) and stdout of one child process."""
-    start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - start
-    out = proc.stdout.read()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"failed: {' '.join(map(str, cmd))}\n{proc.stderr.read()}")
-    return wall, usage.ru_maxrss / 1024, out.strip()
 
 
 def generate(kind, side, seed):
@@ -37,7 +24,7 @@ def generate(kind, side, seed):
             f"(hex_packing({side}, {side}, 1e-3), None)")
     code = ("from demfat.random_packing import random_packing\n"
             "from demfat.hexagonal import hex_packing\n"
-            f"pk, stats = {call}\nprint(pk.n_particles, pk.n_contacts, stats)")
+            f"pk, stats = {call}")
     return [sys.executable, "-c", code]
 
 
@@ -48,7 +35,7 @@ def main():
     args = parser.parse_args()
     side = round(math.sqrt(args.particles * AREA_PER_DISC), 4)
     measure(generate("random", 0.02, 1))  # warm the numba cache
-    base = [measure(BASELINE)[:2] for _ in range(args.repeat)]
+    base = [measure(BASELINE) for _ in range(args.repeat)]
     print(f"baseline (import only): {statistics.median(w for w, _ in base):.2f} s, "
           f"{statistics.median(m for _, m in base):.0f} MiB")
     for kind in ("random", "hex"):
@@ -57,7 +44,10 @@ def main():
         rss = statistics.median(r[1] for r in runs)
         print(f"{kind} {side} m x {side} m: {wall:.2f} s (runs "
               f"{', '.join(f'{r[0]:.2f}' for r in runs)}), peak RSS {rss:.0f} MiB")
-        print(f"  {runs[0][2]}")
+        if kind == "random":  # the same arrays again, in this process, for the figures
+            from demfat.random_packing import random_packing
+
+            print(f"  seed 1: {random_packing(side, side, 1e-3, 1.5, 1)[1]}")
 
 
 if __name__ == "__main__":
