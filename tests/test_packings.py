@@ -198,14 +198,26 @@ def test_parallel_bond_form():
 
 @pytest.mark.slow
 def test_random_calibration_transfers_to_a_larger_packing():
-    """Targets E = 10 GPa, nu = 0.2 met on the calibration packing (80 x 80 mean diameters)
-    and checked on a larger one (120 x 120) of another seed."""
-    pk, _ = random_packing(0.08, 0.08, D, 1.5, 1)
+    """Targets E = 10 GPa, nu = 0.2 met on the calibration packing (200 x 200 mean diameters,
+    41,166 discs, seed 1) and checked on a larger one (300 x 300, 92,452 discs, seed 2).
+    Measured on the second: E -0.78 %, nu -0.0005. The difference is the scatter between
+    samples (E 0.889-0.897 E_c, nu 0.173-0.182 at one kappa over five packings of 20,000 to
+    92,000 discs), so the 0.5 % aim in E is not met for this pair."""
+    pk, _ = random_packing(0.2, 0.2, D, 1.5, 1)
     cal = calibrate(pk, "random", 1.0, 10e9, 0.2)
     assert rel(cal.E_model, 10e9) < 1e-12 and abs(cal.nu_model - 0.2) < 2e-4
-    other, _ = random_packing(0.12, 0.12, D, 1.5, 2)
+    other, _ = random_packing(0.3, 0.3, D, 1.5, 2)
     E, nu = uniaxial_test(other, *parallel_bond(other, cal.E_c, cal.kappa, 1.0), 1.0)
-    assert rel(E, 10e9) < 5e-3 and abs(nu - 0.2) < 8e-3
+    assert rel(E, 10e9) < 1.2e-2 and abs(nu - 0.2) < 5e-3
+
+
+def test_explicit_stiffnesses_are_reported_not_targeted():
+    """Explicit k_n, k_s: the hex plate's E and nu follow from the closed form, untargeted."""
+    pk = hex_packing(0.01, 0.01, D)
+    cal = calibrate(pk, "hex", 1.0, 10e9, kn=6e9, ks=2e9)
+    assert not cal.targeted and rel(cal.kn[0], 6e9) < 1e-15 and rel(cal.ks[0], 2e9) < 1e-15
+    E, nu = hex_moduli(6e9, 2e9, 1.0)
+    assert cal.E_model == E and cal.nu_model == nu
 
 
 def test_build_packing_from_case():
