@@ -408,12 +408,12 @@ def _check_geometry(source, case):
                         f"contact between the two cracks (a0 <= {(n_cols - 1) // 2 * d:g} m)")
 
 
-def _check_packing(source, case):
-    """The Poisson's ratio a packing can reach, and the keys that belong to random packings."""
+def _check_packing(source, case, table):
+    """The Poisson's ratio a packing can reach, and the keys (in the [packing] ``table`` as
+    given) that belong to random packings."""
     from demfat.calibration import check_nu
 
     kind, m = case.packing.kind, case.material
-    table = tomllib.loads(case.text).get("packing", {}) if case.text else {}
     if kind != "random":
         for key in ("size_ratio", "seed", "gap_tolerance"):
             if key in table:
@@ -507,7 +507,7 @@ def parse_case(text: str, source: str = "<case>") -> Case:
             raise CaseError(f"{source}: [{name}]: missing table")
         parts[name] = _section(source, name, cls, data.get(name, {}), kind)
     case = Case(**parts, source=source, text=text)
-    _check_packing(source, case)
+    _check_packing(source, case, data.get("packing", {}))
     if case.is_beam:
         _check_beam_geometry(source, case)
     elif case.packing.kind == "square":

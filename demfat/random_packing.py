@@ -149,12 +149,8 @@ def _overlaps(x, y, r, p, q, pos, rad, head, link, grid, r_max, touch, out):
 
 @njit(**JIT)
 def _metric(x, y, centre, half):
-    """Growth distance of a point: box-shaped max(|a|, |b|), or circular if half[2] > 0."""
-    a = (x - centre[0]) / half[0]
-    b = (y - centre[1]) / half[1]
-    if half[2] > 0:
-        return math.sqrt(a * a + b * b)
-    return max(abs(a), abs(b))
+    """Growth distance of a point: max(|x - c_x| / h_x, |y - c_y| / h_y) (h_x = inf: height)."""
+    return max(abs(x - centre[0]) / half[0], abs(y - centre[1]) / half[1])
 
 
 @njit(**JIT)
@@ -353,7 +349,7 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
 
     InputError if the bonded discs fall apart (main body below 90 % of the discs).
     """
-    from demfat.hexagonal import bonded_packing, bonds_within
+    from demfat.bonding import bonded_packing, bonds_within
 
     if not size_ratio >= 1:
         raise ValueError("size_ratio must be >= 1")
@@ -367,7 +363,7 @@ def random_packing(width: float, height: float, diameter: float, size_ratio: flo
     grid = np.array([x0, y0, size, math.ceil((width + 2 * margin + 8 * size) / size),
                      math.ceil((height + margin + 8 * size) / size)])
     # Growth from the base line y = 0 upwards: the front disc of least height first.
-    centre, half = np.zeros(2), np.array([np.inf, 1.0, 0.0])
+    centre, half = np.zeros(2), np.array([np.inf, 1.0])
     n_guess = int(1.2 * (width + 4 * margin) * (height + 2 * margin) / (math.pi * r_mean**2))
     n_guess += 1000
     while True:
