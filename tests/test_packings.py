@@ -166,11 +166,17 @@ def test_hex_plate_reaches_targets(hex_plate, nu):
     assert rel(cal.E_model, 10e9) < 1e-14 and cal.targeted
 
 
+@pytest.fixture(scope="module")
+def wide_hex_plate():
+    return _hex_plate(200)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("nu", [0.0, 0.2, 0.3])
-def test_hex_plate_200_wide_reaches_targets(nu):
-    """The same on a plate 200 discs wide (74,000 discs), within 0.5 % / 0.005."""
-    pk = _hex_plate(200)
+def test_hex_plate_200_wide_reaches_targets(wide_hex_plate, nu):
+    """The same on a plate 200 discs wide (74,015 discs), within 0.5 % / 0.005. Measured:
+    E -0.078 / -0.099 / -0.121 %, nu -3e-5 / +2.5e-4 / +4.5e-4."""
+    pk = wide_hex_plate
     cal = calibrate(pk, "hex", 1.0, 10e9, nu)
     E, nu_model = uniaxial_test(pk, cal.kn, cal.ks, 1.0)
     assert rel(E, 10e9) < 5e-3 and abs(nu_model - nu) < 5e-3
