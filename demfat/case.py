@@ -105,6 +105,10 @@ class SpecimenSpec:
                              default_doc="measured")
 
 
+#: [packing] keys of random packings only.
+RANDOM_KEYS = ("size_ratio", "seed", "gap_tolerance")
+
+
 @dataclass(frozen=True, kw_only=True)
 class PackingSpec:
     kind: str = param("particle arrangement: 'square' lattice, 'hex' (triangular) lattice or "
@@ -288,14 +292,16 @@ class Case:
                 if kinds is not None and self.specimen.kind not in kinds:
                     continue
                 value = getattr(getattr(self, name), f.name)
+                if name == "packing" and f.name in RANDOM_KEYS and self.packing.kind != "random":
+                    continue
                 if name == "specimen" and f.name == "platen_width":
                     value = self.platen_width
                 if value is None and name == "specimen" and f.name == "initial_p":
                     continue
                 if name == "material" and value is None:
-                    if self.packing.kind != "square":
+                    if self.packing.kind != "square" or f.name == "nu":
                         continue  # calibrated on the packing, not a case value
-                    value = {"kn": self.kn, "ks": self.ks, "nu": 0.0}[f.name]
+                    value = self.kn if f.name == "kn" else self.ks
                 if name == "fatigue" and f.name == "dD_max":
                     value = self.fatigue.step_cap
                 if name == "output" and f.name == "path" and not value:
@@ -415,7 +421,7 @@ def _check_packing(source, case, table):
 
     kind, m = case.packing.kind, case.material
     if kind != "random":
-        for key in ("size_ratio", "seed", "gap_tolerance"):
+        for key in RANDOM_KEYS:
             if key in table:
                 raise CaseError(f"{source}: [packing] {key}: a key of kind = 'random' only, "
                                 f"not of '{kind}'")

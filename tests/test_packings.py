@@ -289,3 +289,16 @@ def test_random_case_geometry_need_not_be_whole_diameters():
     with pytest.raises(CaseError, match="whole number"):
         parse_case(CASE.format(packing='kind = "square"\ndiameter = 0.0013',
                                material="E = 1e10"), "c.toml")
+
+
+@pytest.mark.parametrize("packing, material", [
+    ('kind = "random"\ndiameter = 0.001\nseed = 3', "E = 1e10\nnu = 0.2"),
+    ('kind = "hex"\ndiameter = 0.001', "E = 1e10\nkn = 5e9"),
+    ('kind = "square"\ndiameter = 0.001', "E = 1e10"),
+])
+def test_resolved_case_reads_back(packing, material):
+    """The resolved case (defaults filled in) parses to the same case: no random-only key for
+    a lattice, no nu beside the square's filled-in kn, ks."""
+    case = parse_case(CASE.format(packing=packing, material=material), "c.toml")
+    again = parse_case(case.resolved_toml(), "resolved.toml")
+    assert again.resolved() == case.resolved()
