@@ -93,8 +93,8 @@ class _StopRequest:
 @app.command()
 def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case file."),
         output: Optional[Path] = typer.Option(None, "-o", "--output", metavar="OUT.h5",
-                                              help="Result file (default: [output] path, or "
-                                                   "outputs/<case name>.h5)."),
+                                              help="Result file (default: the case's output "
+                                                   "path, or outputs/<case name>.h5)."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing result."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary.")):
     """Run the fatigue simulation of a case and write its HDF5 history."""
@@ -120,7 +120,10 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
     except DemfatError as exc:
         _fail(str(exc), 1)
     except KeyboardInterrupt:
-        _fail("interrupted before the run started; no result written", 130)
+        _fail("interrupted; no result written (an earlier result is unchanged)", 130)
+    if not summary.written:  # ended in the set-up: one line, nothing written
+        _fail(f"run {summary.status}: {summary.stop_reason}",
+              130 if summary.status == "interrupted" else 1)
     if not quiet:
         s = summary
         typer.echo(f"{s.case_name}: {s.status} ({s.stop_reason})")
@@ -316,7 +319,7 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("scheme", a.get("scheme")),
             ("lattice", f"{la.get('n_particles')} particles, {la.get('n_contacts')} contacts, "
                         f"d = {la.get('diameter')} m"),
-            ("steps", len(h["N"])),
+            ("steps", r.steps),
             ("final N", f"{h['N'][-1]:.6g} cycles" if len(h["N"]) else "-"),
             ("final a", f"{h['a'][-1]:.6g} m (a/{'H' if a.get('specimen') == 'beam' else 'b'} = "
                         f"{h['a_rel'][-1]:.4f})" if len(h["N"])

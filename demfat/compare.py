@@ -152,13 +152,14 @@ def compare_theory(result: Result, write=True) -> Comparison:
         else:
             k_name, ref, u_name = "Eq. 17", "b", "Eq. 20"
             formula = "Eq. 15-20 (double-edge-cracked plate, Tada's K)"
-        write_group(result.path, "theory", {
+        result.stamp = write_group(result.path, "theory", {
             "N": (th.n_cycles, "cycles", f"N(a) of Eq. 15 with K of {k_name}"),
             "a": (th.a, "m", "crack length"),
             "a_rel": (th.a_rel, "1", f"a / {ref}"),
             "delta_bar": (th.delta_bar, "m", f"delta_bar of {u_name} integrated from a = 0"),
             "delta_ratio": (th.delta_ratio, "1", "uncracked delta_bar / delta_bar"),
-        }, attrs=dict(formula=formula, delta_bar_uncracked=th.delta_bar_uncracked))
+        }, attrs=dict(formula=formula, delta_bar_uncracked=th.delta_bar_uncracked),
+            expect=result.stamp)
     return comp
 
 
@@ -251,7 +252,7 @@ def compare_compliance(result: Result, write=True):
         if th is not None:
             disc.rows.append(Row(x, n_c, float(th.n_at(x)), r_c, float(th.delta_ratio_at(x))))
     if write:
-        write_group(result.path, "compliance", {
+        result.stamp = write_group(result.path, "compliance", {
             "a_mid": (cc.a_mid, "m", "crack length at the middle of each broken contact"),
             "G": (cc.g, "J/m^2", "energy release rate per tip from the compliance jump"),
             "G_loop": (cc.g_loop, "J/m^2", "Sec. 3.2 loop's G of the same contact "
@@ -262,7 +263,8 @@ def compare_compliance(result: Result, write=True):
             "a_break": (cc.a_break, "m", "crack length before the first and after each break"),
             "delta_ratio": (cc.ratio_break, "1", "delta0/delta at a_break"),
             "G_formula": (cc.g_formula, "J/m^2", "K^2/E of the LEFM formula at a_mid"),
-        }, attrs=dict(method="contacts of the recorded path broken one by one, exact solves"))
+        }, attrs=dict(method="contacts of the recorded path broken one by one, exact solves"),
+            expect=result.stamp)
     return cc, dem, disc
 
 

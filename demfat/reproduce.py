@@ -85,7 +85,7 @@ def _report(results, theory, compliance, figures, walls, total, jobs, out_dir):
     for r, wall in zip(results, walls):
         la = r.lattice_attrs
         lines.append(f"| {r.name} | {1e3 * la['diameter']:g} | {la['n_particles']} | "
-                     f"{r.attrs['steps']} | {r.attrs['final_N']:.6g} | "
+                     f"{r.steps} | {r.attrs['final_N']:.6g} | "
                      f"{r.attrs['final_a_rel']:.4f} | {r.attrs['status']} | {wall:.2f} |")
     lines += ["", "## Error against the theory (Eq. 15-20)", "",
               "dN/N = N_DEM / N_theory - 1 at the same a/b; the ratio is delta0/delta.", "",
@@ -185,7 +185,7 @@ def _beam_report(result, theory, cc, dem, disc, figures, wall, total):
         "## Run", "",
         "| case | particles | steps | final N | final a/H | status | wall (s) |",
         "|---|---|---|---|---|---|---|",
-        f"| {result.name} | {la['n_particles']} | {at['steps']} | {at['final_N']:.6g} | "
+        f"| {result.name} | {la['n_particles']} | {result.steps} | {at['final_N']:.6g} | "
         f"{at['final_a_rel']:.4f} | {at['status']} | {wall:.2f} |", "",
         "## Energy release rate: lattice against the formula", "",
         "G of the lattice from the compliance jump of each broken contact, against K^2/E of "

@@ -1,9 +1,12 @@
-"""The HDF5 results file of a run (layout in the README, "Results file").
+"""The HDF5 results file of a run (layout in the README, "Results file"; writing, lock and
+checksums in docs/results-and-errors.md).
 
-The file is written as ``<name>.h5.partial`` while the run goes on, with the history appended
-in blocks and flushed, and renamed to ``<name>.h5`` when the run ends, whatever way it ends
-(status complete, interrupted or failed). A killed process leaves the ``.partial`` file with
-status "running" and the rows flushed so far.
+The file is written as a unique temporary file ``<name>.h5.<pid>.<random>.partial`` beside the
+result while the run goes on, with the history appended in blocks and flushed, and renamed
+over ``<name>.h5`` (``os.replace``) when the run ends, whatever way it ends after its first
+step. A killed process leaves its ``.partial`` file with status "running" and the rows flushed
+so far, and the earlier ``<name>.h5`` untouched. Every dataset is chunked with a Fletcher-32
+checksum, which ``open_result`` verifies by reading every dataset once.
 """
 
 import datetime
@@ -18,25 +21,65 @@ import numpy as np
 from demfat import __version__
 from demfat.errors import InputError
 from demfat.fatigue import HISTORY
+from demfat.files import result_lock, temporary
 
 FORMAT = "demfat-result"
-FORMAT_VERSION = 1
+#: 2: every dataset chunked with a Fletcher-32 checksum, the TOML texts as UTF-8 byte arrays;
+#: 1: the same layout without checksums, texts as scalar strings (still read).
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+#: HDF5 object headers and B-trees of the 1.10 format carry checksums of their own.
+LIBVER = ("v110", "latest")
 
 
 def _dataset(group, name, data, units, description):
-    ds = group.create_dataset(name, data=data)
+    ds = group.create_dataset(name, data=data, fletcher32=True)
     ds.attrs["units"] = units
     ds.attrs["description"] = description
     return ds
 
 
-def check_output(path: Path, force: bool) -> None:
-    """Refuse an output that exists (unless ``force``) or cannot be created; touches nothing."""
+def _text(group, name, text):
+    """A text as a checksummed UTF-8 byte array (a scalar string cannot carry a filter)."""
+    ds = group.create_dataset(name, data=np.frombuffer(text.encode(), np.uint8),
+                              fletcher32=True)
+    ds.attrs["encoding"] = "utf-8"
+    return ds
+
+
+def _read_text(value) -> str:
+    if isinstance(value, bytes):  # format version 1
+        return value.decode()
+    return np.asarray(value, np.uint8).tobytes().decode()
+
+
+def is_result(path) -> bool:
+    """Whether ``path`` is an HDF5 file carrying the demfat result format attribute."""
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == FORMAT
+    except (OSError, ValueError):
+        return False
+
+
+def check_output(path: Path, force: bool, case_source=None) -> None:
+    """Refuse an output that exists (unless ``force``), that is the case file itself or any
+    existing file but a demfat result (even with ``force``), or that cannot be created;
+    touches nothing."""
     if path.is_dir():
         raise InputError(f"{path}: output path is a directory; expected a file name (.h5)")
-    if path.exists() and not force:
-        raise InputError(f"{path}: result exists; use --force to overwrite it or -o to choose "
-                         "another file")
+    if path.exists():
+        if case_source and Path(case_source).exists() and path.samefile(case_source):
+            raise InputError(f"{path}: is the case file of this run; refusing to overwrite it "
+                             "(choose the result file with -o)")
+        if not force:
+            raise InputError(f"{path}: result exists; use --force to overwrite it or -o to "
+                             "choose another file")
+        if not is_result(path):
+            raise InputError(f"{path}: exists and is not a demfat result; refusing to replace "
+                             "it, even with --force (remove it yourself or choose another -o)")
     parent = path.parent
     while not parent.exists():
         parent = parent.parent
@@ -48,11 +91,19 @@ def check_output(path: Path, force: bool) -> None:
 class ResultWriter:
     """Writes one run's results file atomically (temporary file, then rename)."""
 
-    def __init__(self, path, case, specimen, n_tips: int):
+    def __init__(self, path, case, specimen, n_tips: int, tmp=None):
+        """``tmp``: the temporary file to write (default: a new one beside ``path``)."""
         self.path = Path(path)
-        self.tmp = self.path.with_name(self.path.name + ".partial")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = h5py.File(self.tmp, "w")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot create its folder ({exc.strerror})") from None
+        self.tmp = Path(tmp) if tmp is not None else temporary(self.path)
+        try:
+            self.file = h5py.File(self.tmp, "w", libver=LIBVER)
+        except OSError as exc:
+            self.tmp.unlink(missing_ok=True)
+            raise InputError(f"{path}: cannot write the result ({_reason(exc)})") from None
         f = self.file
         f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, demfat_version=__version__,
                        created=datetime.datetime.now(datetime.timezone.utc).isoformat(),
@@ -60,15 +111,16 @@ class ResultWriter:
                        specimen=specimen.kind, solver=case.solver.kind,
                        scheme=case.fatigue.scheme)
         inp = f.create_group("input")
-        inp.create_dataset("case_toml", data=case.text)
-        inp.create_dataset("resolved_toml", data=case.resolved_toml())
+        _text(inp, "case_toml", case.text)
+        _text(inp, "resolved_toml", case.resolved_toml())
         inp.attrs["source"] = str(case.source)
         self._history = f.create_group("history")
         for name, (per_tip, units, description) in HISTORY.items():
             shape = (0, n_tips) if per_tip else (0,)
             dtype = np.int64 if name in ("tip_contact", "sweeps") else np.float64
             ds = self._history.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:],
-                                              dtype=dtype, chunks=(4096,) + shape[1:])
+                                              dtype=dtype, chunks=(4096,) + shape[1:],
+                                              fletcher32=True)
             ds.attrs["units"] = units
             ds.attrs["description"] = description
         self._write_lattice(specimen)
@@ -125,7 +177,7 @@ class ResultWriter:
         for k, steps in enumerate(contact_steps):
             _dataset(paths, f"steps_tip{k}", np.asarray(steps, np.int64), "steps",
                      f"fatigue steps spent on each contact broken by tip {k}")
-        f.attrs.update(status=status, stop_reason=stop_reason, steps=len(f["history/N"]),
+        f.attrs.update(status=status, stop_reason=stop_reason, steps=max(len(f["history/N"]) - 1, 0),
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(), **attrs)
         f.close()
         os.replace(self.tmp, self.path)
@@ -150,6 +202,7 @@ class Result:
     case_toml: str
     resolved_toml: str
     crack_paths: list
+    stamp: tuple = ()  #: (inode, size, mtime) when read: a rewrite checks it is still that file
 
     @property
     def name(self) -> str:
@@ -159,10 +212,33 @@ class Result:
     def complete(self) -> bool:
         return self.attrs.get("status") == "complete"
 
+    @property
+    def steps(self) -> int:
+        """Fatigue steps of the run: the history's rows less the initial state's."""
+        return max(len(self.history["N"]) - 1, 0)
+
+
+def _stamp(path):
+    st = os.stat(path)
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _read_all(f) -> dict:
+    """Every dataset of an open file, read once (which verifies its checksum), by path."""
+    data = {}
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            data[name] = obj[()]
+
+    f.visititems(visit)
+    return data
+
 
 def open_result(path, require_complete=True) -> Result:
-    """Read a demfat result; InputError (one line) for a missing, unreadable, foreign,
-    truncated or (when ``require_complete``) unfinished file."""
+    """Read a demfat result, verifying every dataset's checksum; InputError (one line) for a
+    missing, unreadable, foreign, damaged, truncated or (when ``require_complete``) unfinished
+    file."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such result file")
@@ -171,37 +247,36 @@ def open_result(path, require_complete=True) -> Result:
     if not h5py.is_hdf5(path):
         raise InputError(f"{path}: not an HDF5 file, so not a demfat result")
     try:
+        stamp = _stamp(path)
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != FORMAT:
                 raise InputError(f"{path}: not a demfat result (no format = '{FORMAT}' "
                                  "attribute)")
             version = int(f.attrs.get("format_version", -1))
-            if version != FORMAT_VERSION:
+            if version not in READABLE_VERSIONS:
                 raise InputError(f"{path}: result format version {version}; this demfat reads "
-                                 f"version {FORMAT_VERSION}")
+                                 f"versions {', '.join(map(str, READABLE_VERSIONS))}")
             attrs = {k: _plain(v) for k, v in f.attrs.items()}
             if require_complete and attrs.get("status") != "complete":
                 raise InputError(f"{path}: the run is not complete (status "
                                  f"{attrs.get('status')!r}: {attrs.get('stop_reason', '')}); "
                                  "rerun it, or read it with `demfat info`")
             _check_layout(path, f)
-            history = {k: f["history"][k][()] for k in f["history"]}
-            lattice = {k: v[()] for k, v in f["lattice"].items() if isinstance(v, h5py.Dataset)}
-            paths = f["lattice"].get("crack_paths")
-            names = list(paths.keys()) if paths is not None else []
-            tips = sorted((k for k in names if k.startswith("tip")),
-                          key=lambda s: int(s[3:]))
-            crack_paths = [paths[k][()] for k in tips]
-            return Result(path, attrs, history, lattice,
-                          {k: _plain(v) for k, v in f["lattice"].attrs.items()},
-                          f["input/case_toml"][()].decode(),
-                          f["input/resolved_toml"][()].decode(), crack_paths)
+            data = _read_all(f)
+            lattice_attrs = {k: _plain(v) for k, v in f["lattice"].attrs.items()}
     except InputError:
         raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise InputError(f"{path}: damaged or truncated result file ({_reason(exc)})") from None
-
-
+    except (OSError, KeyError, ValueError, RuntimeError) as exc:
+        raise InputError(f"{path}: damaged result ({_reason(exc)}); it cannot be read, rerun "
+                         "the case") from None
+    history = {k: data[f"history/{k}"] for k in HISTORY}
+    lattice = {k[len("lattice/"):]: v for k, v in data.items()
+               if k.startswith("lattice/") and k.count("/") == 1}
+    tips = sorted((k for k in data if k.startswith("lattice/crack_paths/tip")),
+                  key=lambda s: int(s.rsplit("tip", 1)[1]))
+    return Result(path, attrs, history, lattice, lattice_attrs,
+                  _read_text(data["input/case_toml"]), _read_text(data["input/resolved_toml"]),
+                  [data[k] for k in tips], stamp)
 #: Datasets every result must hold besides the history (DESIGN: the results contract).
 _REQUIRED = ("input/case_toml", "input/resolved_toml", "lattice/positions", "lattice/radii",
              "lattice/contacts", "lattice/normals", "lattice/initial_damage")
@@ -233,25 +308,37 @@ def _plain(value):
     return value
 
 
-def write_group(path, group: str, datasets: dict, attrs=None) -> None:
-    """Replace ``/group`` of a result atomically: copy, write, rename over the original.
+def write_group(path, group: str, datasets: dict, attrs=None, expect=()) -> tuple:
+    """Replace ``/group`` of a result atomically: under the result's lock, copy it to a unique
+    temporary file, write there, rename over the original. ``expect``, the ``Result.stamp``
+    the tables were computed from, refuses a file replaced since it was read. Returns the
+    new file's stamp.
 
     ``datasets`` maps names to (array, units, description).
     """
     path = Path(path)
-    tmp = path.with_name(path.name + f".{group}.tmp")
-    shutil.copyfile(path, tmp)
-    try:
-        with h5py.File(tmp, "r+") as f:
-            if group in f:
-                del f[group]
-            g = f.create_group(group)
-            for name, (data, units, description) in datasets.items():
-                _dataset(g, name, data, units, description)
-            g.attrs.update(attrs or {})
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with result_lock(path):
+        if expect and _stamp(path) != tuple(expect):
+            raise InputError(f"{path}: the result changed while it was being compared; "
+                             "compare it again")
+        tmp = temporary(path, ".tmp")
+        try:
+            shutil.copyfile(path, tmp)
+            shutil.copymode(path, tmp)
+            with h5py.File(tmp, "r+") as f:
+                if group in f:
+                    del f[group]
+                g = f.create_group(group)
+                for name, (data, units, description) in datasets.items():
+                    _dataset(g, name, data, units, description)
+                g.attrs.update(attrs or {})
+            os.replace(tmp, path)
+            return _stamp(path)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot rewrite the result ({_reason(exc)}); it is "
+                             "unchanged") from None
+        finally:
+            tmp.unlink(missing_ok=True)
 
 
 def read_history(path) -> dict:

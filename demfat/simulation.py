@@ -6,11 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from demfat.case import Case
+from demfat import interrupt
+from demfat.case import Case, CaseError
+from demfat.damage import paris_rate
 from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.files import result_lock, temporary
 from demfat.results import ResultWriter, check_output
 from demfat.solvers import make_solver
-from demfat.errors import SolverFailure
+from demfat.errors import InputError, SolverFailure
 from demfat.specimen import Specimen, beam, plate
 
 
@@ -36,6 +39,7 @@ class RunSummary:
     dimensions: dict = None  #: effective dimensions after rounding to whole particles, m
     initial_tip: str = ""  #: the partial initial crack's tip: a_c0, p used and D
     timing: dict = None  #: s: build, solver set-up (factorisation), loop, tip moves, output
+    written: bool = True  #: False: the run ended before its first step and wrote nothing
 
     def timing_text(self) -> str:
         t = self.timing or {}
@@ -78,18 +82,92 @@ def intact_delta_bar(solver, specimen) -> float:
     return value
 
 
+def check_first_rate(case: Case) -> None:
+    """Refuse a case whose Paris rate (Eq. 16) at the initial crack is not a usable float:
+    with G = K^2/E of the LEFM formula at a0 + d/2 (Eq. 17; beam: Guinea et al.), the rate must
+    be finite and the cycles to cross the first contact, d / rate, finite (each key may be
+    within its bounds and the combination still overflow: C, M, K_ref, the load and E)."""
+    from demfat.theory import beam_k, plate_k
+
+    sp, d = case.specimen, case.packing.diameter
+    a = sp.crack_length + d / 2
+    if case.is_beam:
+        k = beam_k(a, case.ref_length, sp.span, sp.thickness, case.loading.force)
+    else:
+        k = plate_k(a, case.ref_length, case.loading.sigma)
+    pa, modulus = case.paris, case.material.E
+    with np.errstate(all="ignore"):
+        rate = float(paris_rate.py_func(float(k) ** 2 / modulus, modulus, pa.C, pa.M, pa.K_ref))
+        cycles = d / rate if rate > 0 else np.inf
+    if not (np.isfinite(rate) and rate > 0 and np.isfinite(cycles)):
+        raise CaseError(f"{case.source}: [paris] C = {pa.C:g}, M = {pa.M:g}, K_ref = "
+                        f"{pa.K_ref:g} with the load give a Paris rate (Eq. 16) of {rate:g} "
+                        f"m/cycle at the initial crack (K = {float(k):.4g} Pa m^0.5): not a "
+                        "number the loop can step with; check C, M, K_ref and the load")
+
+
 def run_case(case: Case, output=None, force=False, on_progress=None,
              should_stop=None) -> RunSummary:
     """Build the lattice, run the Sec. 3.2 fatigue loop and write the results file.
 
-    ``should_stop()`` is polled once per step (and after the set-up); when it returns True the
-    run ends with status interrupted, keeping what it computed.
+    The output is locked for the run's life (a second writer is refused) and written to a
+    unique temporary file renamed over it at the end. ``should_stop()`` is polled during the
+    set-up (every 0.1 s, the set-up running in a worker thread) and once per step; when it
+    returns True the run ends with status interrupted, keeping what it computed. A run that
+    ends before its first history row (interrupted or failed in the set-up) writes nothing:
+    an earlier result stays as it was.
     """
     path = Path(output) if output is not None else case.output_path
-    check_output(path, force)
+    check_output(path, force, case.source)
+    check_first_rate(case)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot create its folder ({exc.strerror})") from None
+    with result_lock(path):
+        check_output(path, force, case.source)  # again: a run may have ended meanwhile
+        tmp = temporary(path)
+        try:
+            return _run_locked(case, path, tmp, on_progress, should_stop)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+def _set_up(case):
+    """The specimen, its solver (the factorisation) and the intact delta_bar, with times."""
     start = time.perf_counter()
     specimen = build_specimen(case)
-    writer = ResultWriter(path, case, specimen, specimen.n_tips)
+    t_build = time.perf_counter() - start
+    solver = make_solver(case.solver.kind, specimen, case.solver, case.material.density)
+    t_setup = time.perf_counter() - start - t_build
+    # The plate's closed form equals its intact solve to round-off (tested), and costs
+    # nothing; intact_delta_bar() is the general route (the beam).
+    dbar0 = specimen.intact_delta_bar()
+    if dbar0 is None:
+        dbar0 = intact_delta_bar(solver, specimen)
+    return specimen, solver, dbar0, t_build, t_setup
+
+
+def _ended_early(case, path, status, reason, wall):
+    """The summary of a run that ended before its first history row (nothing written)."""
+    reason += "; no result written" + (" (the earlier result is unchanged)" if path.exists()
+                                       else "")
+    return RunSummary(case.case.name, path, status, reason, 0, 0.0, float("nan"), float("nan"),
+                      float("nan"), case.n_particles, 0, case.solver.kind, wall, written=False)
+
+
+def _run_locked(case, path, tmp, on_progress, should_stop):
+    start = time.perf_counter()
+    try:
+        specimen, solver, dbar0, t_build, t_setup = interrupt.call(
+            _set_up, case, should_stop=should_stop)
+    except SolverFailure as exc:
+        return _ended_early(case, path, "failed", str(exc), time.perf_counter() - start)
+    except KeyboardInterrupt:
+        return _ended_early(case, path, "interrupted", "interrupted by the user during the "
+                            "set-up", time.perf_counter() - start)
+    writer = ResultWriter(path, case, specimen, specimen.n_tips, tmp)
+    writer.set_lattice_attrs(delta_bar_intact=dbar0)
     last = {}
 
     def on_records(rows):
@@ -97,32 +175,21 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
         last.update({k: v[-1] for k, v in rows.items()})
         last.setdefault("first_ratio", rows["delta_ratio"][0])
 
-    t_build = time.perf_counter() - start
+    if should_stop is not None and should_stop():
+        writer.discard()
+        return _ended_early(case, path, "interrupted", "interrupted by the user during the "
+                            "set-up", time.perf_counter() - start)
     try:
-        solver = make_solver(case.solver.kind, specimen, case.solver, case.material.density)
-        t_setup = time.perf_counter() - start - t_build
-        # The plate's closed form equals its intact solve to round-off (tested), and costs
-        # nothing; intact_delta_bar() is the general route (the beam).
-        dbar0 = specimen.intact_delta_bar()
-        if dbar0 is None:
-            dbar0 = intact_delta_bar(solver, specimen)
-        writer.set_lattice_attrs(delta_bar_intact=dbar0)
-        if should_stop is not None and should_stop():
-            raise KeyboardInterrupt
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress,
                               should_stop=should_stop)
-    except (SolverFailure, KeyboardInterrupt) as exc:
-        wall = time.perf_counter() - start
-        status, reason = ("failed", str(exc)) if isinstance(exc, SolverFailure) else (
-            "interrupted", "interrupted by the user before the first step")
-        writer.finish(status, reason, wall_time=wall)
-        return RunSummary(case.case.name, path, status, reason, 0, 0.0, float("nan"),
-                          float("nan"), float("nan"), specimen.packing.n_particles,
-                          specimen.packing.n_contacts, case.solver.kind, wall)
     except BaseException:
         writer.discard()
         raise
+    if not last:  # no history row: nothing computed worth keeping
+        writer.discard()
+        return _ended_early(case, path, outcome.status, outcome.stop_reason,
+                            time.perf_counter() - start)
     t_finish = time.perf_counter()
     per_contact = [n for tip in outcome.contact_steps for n in tip]
     stats = {k: getattr(solver, k) for k in ("sweeps_total", "solves", "dt", "last_ratio")

@@ -57,14 +57,15 @@ def test_non_convergence_fails_the_run_and_keeps_the_history(plate_d4):
 
 
 def test_cli_reports_a_failed_explicit_run(tmp_path):
+    """An explicit run whose first equilibrium does not converge: exit 1, the reason on one
+    line, and no result (nothing was computed)."""
     case = tmp_path / "x.toml"
     case.write_text((CASES / "smoke.toml").read_text()
                     + '\n[solver]\nkind = "explicit"\nmax_sweeps = 10\n')
     out = tmp_path / "x.h5"
     proc = run_cli("run", case, "-o", out, "-q")
     assert proc.returncode == 1 and "did not converge" in proc.stderr
-    h = history(out)
-    assert h["attrs"]["status"] == "failed" and "did not converge" in h["attrs"]["stop_reason"]
+    assert "no result written" in proc.stderr and not out.exists()
 
 
 def test_loose_tolerance_final_fracture_names_the_tolerance(tmp_path):

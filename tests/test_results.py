@@ -16,7 +16,7 @@ from conftest import CASES, history, run_cli
 from demfat.case import load_case
 from demfat.errors import SingularStiffness
 from demfat.fatigue import HISTORY
-from demfat.results import FORMAT
+from demfat.results import FORMAT, FORMAT_VERSION, _read_text
 from demfat import simulation
 from demfat.paper import plate_case
 
@@ -38,22 +38,23 @@ def test_summary_and_progress(smoke):
 
 def test_layout_and_units(smoke):
     out, _ = smoke
-    assert not out.with_name(out.name + ".partial").exists()
+    assert not list(out.parent.glob("*.partial"))
     with h5py.File(out) as f:
-        assert f.attrs["format"] == FORMAT and f.attrs["format_version"] == 1
+        assert f.attrs["format"] == FORMAT and f.attrs["format_version"] == FORMAT_VERSION
         assert f.attrs["status"] == "complete"
         for key in ("demfat_version", "created", "stop_reason", "wall_time", "solver"):
             assert key in f.attrs
-        steps = f.attrs["steps"]
+        rows = f.attrs["steps"] + 1  # the initial state and one row per step
         for name, (per_tip, units, _) in HISTORY.items():
             ds = f["history"][name]
-            assert ds.shape == ((steps, 2) if per_tip else (steps,))
+            assert ds.shape == ((rows, 2) if per_tip else (rows,))
+            assert ds.fletcher32  # every dataset carries a checksum
             assert ds.attrs["units"] == units and ds.attrs["description"]
         for name in f["lattice"]:
             if isinstance(f["lattice"][name], h5py.Dataset):
                 assert "units" in f["lattice"][name].attrs
-        resolved = tomllib.loads(f["input/resolved_toml"][()].decode())
-        given = f["input/case_toml"][()].decode()
+        resolved = tomllib.loads(_read_text(f["input/resolved_toml"][()]))
+        given = _read_text(f["input/case_toml"][()])
     assert given == (CASES / "smoke.toml").read_text()
     assert resolved == load_case(CASES / "smoke.toml").resolved()
     assert resolved["material"]["kn"] == 10e9 * 1.0  # default E * thickness
@@ -112,11 +113,12 @@ def test_sigint_from_the_shell(tmp_path):
     case_file = tmp_path / "plate_d0p5.toml"
     case_file.write_text(tomli_w.dumps(case))
     out = tmp_path / "sig.h5"
-    partial = tmp_path / "sig.h5.partial"
     proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", case_file, "-o", out, "-q"],
                             stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
-    while not partial.exists() and time.time() < deadline:
+    # The temporary file is reserved empty before the set-up, written once the loop starts.
+    while not any(f.stat().st_size for f in tmp_path.glob("sig.h5.*.partial")) and (
+            time.time() < deadline):
         time.sleep(0.05)
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
@@ -126,7 +128,7 @@ def test_sigint_from_the_shell(tmp_path):
     h = history(out)
     assert h["attrs"]["status"] == "interrupted" and "interrupted by the user" in (
         h["attrs"]["stop_reason"])
-    assert not partial.exists()
+    assert not list(tmp_path.glob("sig.h5.*.partial"))
 
 
 def test_singular_stiffness_marks_the_result_failed(tmp_path, monkeypatch):
@@ -151,7 +153,8 @@ def test_singular_stiffness_marks_the_result_failed(tmp_path, monkeypatch):
 
 
 def test_factorisation_out_of_memory_is_one_line_exit_1(tmp_path, monkeypatch):
-    """SuperLU's MemoryError: one line naming the memory, exit 1, result marked failed."""
+    """SuperLU's MemoryError: one line naming the memory, exit 1; a run that fails in its
+    set-up writes no result."""
     from demfat.solvers import implicit
 
     def no_memory(self, k0):
@@ -168,8 +171,7 @@ def test_factorisation_out_of_memory_is_one_line_exit_1(tmp_path, monkeypatch):
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1 and "does not fit in this machine's memory" in lines[0], lines
     assert result.exception is None or isinstance(result.exception, SystemExit)
-    h = history(out)
-    assert h["attrs"]["status"] == "failed" and "memory" in h["attrs"]["stop_reason"]
+    assert "no result written" in lines[0] and not list(tmp_path.iterdir())
 
 
 def test_solver_detects_a_loose_particle(plate_factory):

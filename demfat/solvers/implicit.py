@@ -24,7 +24,6 @@ first order.
 Degrees of freedom are (u_x, u_y, phi = r theta) per particle, constrained ones removed.
 """
 
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.linalg as sla
@@ -34,6 +33,7 @@ import scipy.sparse.linalg as spla
 from demfat._jit import start_up
 from demfat.contact import contact_b_vectors, stiffness_triplets
 from demfat.errors import OutOfMemory, SingularStiffness
+from demfat.interrupt import Background
 from demfat.linalg import (DET_MIN, active_update, sparse_dots, sparse_triangular_solve,
                            unit_lower_transpose_solve, unit_lower_transpose_solve_at)
 
@@ -182,18 +182,18 @@ class ImplicitSolver:
         del rows, cols, vals, keep
         # SuperLU releases the GIL: it factorises on a second core while this thread does
         # numba's one-time start-up, which the kernels used next would otherwise pay.
-        with ThreadPoolExecutor(1) as pool:
-            factor = pool.submit(SparseFactor, k0)
-            start_up()
-            try:
-                self._k0 = factor.result()
-            except RuntimeError as exc:
-                raise SingularStiffness("stiffness matrix is singular at the initial damage "
-                                        f"({exc})")
-            except MemoryError:
-                raise OutOfMemory(f"the sparse factorisation of the stiffness ({n:,} degrees "
-                                  "of freedom) does not fit in this machine's memory; use a "
-                                  "larger [packing] diameter") from None
+        # A daemon thread (demfat.interrupt): an abandoned factorisation never holds up exit.
+        factor = Background(SparseFactor, k0, name="demfat-factorisation")
+        start_up()
+        try:
+            self._k0 = factor.result()
+        except RuntimeError as exc:
+            raise SingularStiffness("stiffness matrix is singular at the initial damage "
+                                    f"({exc})")
+        except MemoryError:
+            raise OutOfMemory(f"the sparse factorisation of the stiffness ({n:,} degrees "
+                              "of freedom) does not fit in this machine's memory; use a "
+                              "larger [packing] diameter") from None
         fg = self._k0.solve(np.column_stack([self._f, self._g]))
         x0, self._yg = np.ascontiguousarray(fg[:, 0]), np.ascontiguousarray(fg[:, 1])
         residual = np.linalg.norm(k0 @ x0 - self._f) / max(np.linalg.norm(self._f), 1e-300)
