@@ -19,6 +19,7 @@ from pathlib import Path
 import tomli_w
 
 from demfat.errors import InputError
+from demfat.files import TEMP_SUFFIX_MAX
 
 SCHEMA_VERSION = 1
 REQUIRED = dataclasses.MISSING
@@ -52,20 +53,31 @@ class CaseError(InputError):
     """A case file that cannot be run, with the file and the key it concerns."""
 
 
+#: Largest length of a specimen key, m: beyond any laboratory or structural specimen, and a
+#: bound that keeps lengths / diameter far from overflow.
+LENGTH_MAX = 1e3
+#: Longest [case] name, bytes: the longest file derived from it, the temporary file of a
+#: calibrated case's result "<name>_calibrated.h5.<pid>.<random>.partial", fits NAME_MAX = 255.
+NAME_MAX = 255 - len("_calibrated.h5") - TEMP_SUFFIX_MAX
+
 #: Specimen kinds; keys marked with ``kinds`` belong to those kinds only.
 SPECIMEN_KINDS = ("plate", "beam")
 
 
 def param(doc, units="", default=REQUIRED, kind=float, gt=None, ge=None, lt=None, le=None,
-          choices=None, kinds=None, default_doc=None):
+          choices=None, kinds=None, default_doc=None, finite=True):
     """A case key: its documentation, unit, default (REQUIRED if none) and admissible range.
+
+    A float key must be finite unless ``finite=False`` (then inf is admitted, e.g. "no
+    limit"); the bounds ``gt``, ``ge``, ``lt``, ``le`` are the physically sensible range.
 
     ``kinds`` (specimen kinds) restricts the key to those specimens: it is refused for the
     others, and required only for them. Such a field holds None when it does not apply.
     ``default_doc`` describes a default computed from other keys (the field then holds None).
     """
     meta = dict(doc=doc, units=units, kind=kind, gt=gt, ge=ge, lt=lt, le=le, choices=choices,
-                kinds=kinds, required=default is REQUIRED, default_doc=default_doc)
+                kinds=kinds, required=default is REQUIRED, default_doc=default_doc,
+                finite=finite and kind is float)
     if kinds is not None:
         return field(default=None if default is REQUIRED else default, metadata=meta)
     if default is REQUIRED:
@@ -85,57 +97,59 @@ PLATE, BEAM = ("plate",), ("beam",)
 @dataclass(frozen=True, kw_only=True)
 class SpecimenSpec:
     kind: str = param("specimen type", kind=str, choices=SPECIMEN_KINDS)
-    width: float = param("plate width 2b", "m", gt=0, kinds=PLATE)
-    height: float = param("plate height h", "m", gt=0, kinds=PLATE)
-    depth: float = param("beam depth H", "m", gt=0, kinds=BEAM)
-    span: float = param("beam span S, support to support", "m", gt=0, kinds=BEAM)
+    width: float = param("plate width 2b", "m", gt=0, le=LENGTH_MAX, kinds=PLATE)
+    height: float = param("plate height h", "m", gt=0, le=LENGTH_MAX, kinds=PLATE)
+    depth: float = param("beam depth H", "m", gt=0, le=LENGTH_MAX, kinds=BEAM)
+    span: float = param("beam span S, support to support", "m", gt=0, le=LENGTH_MAX,
+                        kinds=BEAM)
     length: float = param("beam total length L, with the overhang beyond the supports", "m",
-                          gt=0, kinds=BEAM)
-    thickness: float = param("out-of-plane thickness w", "m", gt=0)
+                          gt=0, le=LENGTH_MAX, kinds=BEAM)
+    thickness: float = param("out-of-plane thickness w", "m", ge=1e-6, le=LENGTH_MAX)
     crack_length: float = param("initial crack length a0 (plate: of each edge crack; beam: "
-                                "from the bottom at mid-span)", "m", ge=0)
+                                "from the bottom at mid-span)", "m", ge=0, le=LENGTH_MAX)
     crack_edges: str = param("edges with an initial crack", default="double", kind=str,
                              choices=("double",), kinds=PLATE)
     platen_width: float = param("beam: width of the loading platen at the top centre; the load "
                                 "is shared by the top particles under it", "m", default=None,
-                                gt=0, kinds=BEAM, default_doc="2 d")
+                                gt=0, le=LENGTH_MAX, kinds=BEAM, default_doc="2 d")
     initial_p: float = param("beam: p of Eq. 13 that sets the damage of the partly cracked tip "
                              "contact from a_c0 = a0 - n d (the paper: 2.85); omitted: measured "
-                             "on the model", "", default=None, gt=-1, kinds=BEAM,
+                             "on the model", "", default=None, gt=-1, le=1e6, kinds=BEAM,
                              default_doc="measured")
 
 
 @dataclass(frozen=True, kw_only=True)
 class PackingSpec:
     kind: str = param("particle arrangement", default="square", kind=str, choices=("square",))
-    diameter: float = param("particle diameter d", "m", gt=0)
+    diameter: float = param("particle diameter d", "m", ge=1e-6, le=10.0)
 
 
 @dataclass(frozen=True, kw_only=True)
 class MaterialSpec:
-    E: float = param("Young's modulus E", "Pa", gt=0)
+    E: float = param("Young's modulus E", "Pa", ge=1e3, le=1e13)
     kn: float | None = param("intact normal contact stiffness k_n0 (default E * thickness)",
-                             "N/m", default=None, gt=0)
+                             "N/m", default=None, ge=1e-3, le=1e16)
     ks: float | None = param("intact shear contact stiffness k_s0 (default E * thickness)",
-                             "N/m", default=None, gt=0)
+                             "N/m", default=None, ge=1e-3, le=1e16)
     density: float = param("particle density (explicit solver without density scaling)",
-                           "kg/m^3", default=2500.0, gt=0)
+                           "kg/m^3", default=2500.0, ge=1.0, le=1e5)
 
 
 @dataclass(frozen=True, kw_only=True)
 class ParisSpec:
     C: float = param("Paris coefficient C of da/dN = C (sqrt(G E) / K_ref)^M (Eq. 16)",
-                     "m/cycle", gt=0)
-    M: float = param("Paris exponent M", "", gt=0)
-    K_ref: float = param("reference stress intensity K_ref", "Pa m^0.5", default=1.0, gt=0)
+                     "m/cycle", gt=0, le=1.0)
+    M: float = param("Paris exponent M", "", gt=0, le=100.0)
+    K_ref: float = param("reference stress intensity K_ref", "Pa m^0.5", default=1.0, ge=1e-3,
+                         le=1e12)
 
 
 @dataclass(frozen=True, kw_only=True)
 class LoadingSpec:
     sigma: float = param("plate: maximum stress of the 0 -> sigma cycle", "Pa", gt=0,
-                         kinds=PLATE)
+                         le=1e10, kinds=PLATE)
     force: float = param("beam: maximum force F of the 0 -> F cycle at mid-span", "N", gt=0,
-                         kinds=BEAM)
+                         le=1e9, kinds=BEAM)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -147,17 +161,19 @@ class FatigueSpec:
                               "'fixed' (every step dD = dD_max)", default="adaptive", kind=str,
                               choices=("adaptive", "fixed"))
     rtol: float = param("adaptive step control: relative local error per step", default=1e-3,
-                        gt=0, le=0.5)
+                        ge=1e-9, le=0.5)
     dD_max: float | None = param("largest damage increment of a tip per step (default 0.2 "
-                                 "adaptive, 1e-3 fixed)", default=None, gt=0, le=1)
+                                 "adaptive, 1e-3 fixed)", default=None, ge=1e-9, le=1)
     D1: float = param("damage imposed to start each tip contact (Sec. 3.2)", default=1e-4,
-                      gt=0, lt=1)
+                      ge=1e-8, lt=1)
     a_rel_max: float = param("stop when a/b (plate) or a/H (beam) reaches this", default=0.8,
                              gt=0, lt=1)
     N0: float = param("cycle count at the initial crack (the beam of Sec. 4.2 starts at 10)",
-                      "cycles", default=0.0, ge=0)
-    N_max: float = param("stop when N reaches this", "cycles", default=math.inf, gt=0)
-    max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0)
+                      "cycles", default=0.0, ge=0, le=1e15)
+    N_max: float = param("stop when N reaches this (inf: no limit)", "cycles",
+                         default=math.inf, gt=0, finite=False)
+    max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0,
+                           le=10**12)
 
     @property
     def step_cap(self) -> float:
@@ -179,15 +195,15 @@ class SolverSpec:
                          choices=("local", "viscous"))
     alpha: float = param("explicit: local damping coefficient", default=0.7, ge=0, lt=1)
     tolerance: float = param("explicit: unbalanced-force ratio at equilibrium", default=1e-5,
-                             gt=0, lt=1)
+                             ge=1e-14, lt=1)
     ratio: str = param("explicit: 'mean' or 'max' unbalanced force over the mean contact force",
                        default="mean", kind=str, choices=("mean", "max"))
     max_sweeps: int = param("explicit: sweeps allowed for one equilibrium", default=10_000_000,
-                            kind=int, gt=0)
+                            kind=int, gt=0, le=10**12)
     safety: float = param("explicit: fraction of the critical time step", default=0.8, gt=0,
                           le=1)
     threads: int = param("explicit: threads of the sweep (one block per thread, at least "
-                         "2,048 contacts each)", default=1, kind=int, ge=1)
+                         "2,048 contacts each)", default=1, kind=int, ge=1, le=256)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -311,6 +327,8 @@ def _check_value(where, f, value):
         value = float(value)
         if math.isnan(value):
             raise CaseError(f"{where}: expected a number, got nan")
+        if meta["finite"] and not math.isfinite(value):
+            raise CaseError(f"{where}: expected a finite number, got {value!r}")
     if meta["choices"] and value not in meta["choices"]:
         options = ", ".join(repr(c) for c in meta["choices"])
         raise CaseError(f"{where}: expected one of {options}, got {value!r}")
@@ -402,6 +420,12 @@ def _check_limits(source, case):
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", case.case.name):
         raise CaseError(f"{source}: [case] name = {case.case.name!r}: expected letters, digits "
                         "and _ . + - only (it names the result file)")
+    if len(case.case.name) > NAME_MAX:
+        raise CaseError(f"{source}: [case] name: {len(case.case.name)} characters; expected at "
+                        f"most {NAME_MAX} (the file names made from it must fit 255 bytes)")
+    fa = case.fatigue
+    if not fa.N_max > fa.N0:
+        raise CaseError(f"{source}: [fatigue] N_max = {fa.N_max:g} must exceed N0 = {fa.N0:g}")
 
 
 def _particles(source, key, value, d, minimum):

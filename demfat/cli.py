@@ -336,7 +336,14 @@ def validate(case_file: Path = typer.Argument(..., metavar="CASE.toml")):
     """Check a case file as `demfat run` does, without running it."""
     from demfat.case import load_case
 
-    case = _guard(lambda: load_case(case_file))
+    def go():
+        case = load_case(case_file)
+        from demfat.simulation import check_first_rate
+
+        check_first_rate(case)
+        return case
+
+    case = _guard(go)
     sp, n = case.specimen, case.n_particles
     typer.echo(f"{case_file}: ok ({case.case.name}: {sp.kind}, {n} particles, "
                f"result {case.output_path})")

@@ -97,7 +97,8 @@ def check_first_rate(case: Case) -> None:
         k = plate_k(a, case.ref_length, case.loading.sigma)
     pa, modulus = case.paris, case.material.E
     with np.errstate(all="ignore"):
-        rate = float(paris_rate.py_func(float(k) ** 2 / modulus, modulus, pa.C, pa.M, pa.K_ref))
+        k, modulus = np.float64(k), np.float64(modulus)  # numpy floats overflow to inf
+        rate = float(paris_rate.py_func(k * k / modulus, modulus, pa.C, pa.M, pa.K_ref))
         cycles = d / rate if rate > 0 else np.inf
     if not (np.isfinite(rate) and rate > 0 and np.isfinite(cycles)):
         raise CaseError(f"{case.source}: [paris] C = {pa.C:g}, M = {pa.M:g}, K_ref = "
