@@ -29,9 +29,9 @@ BAD = {
     "integer key as float": (lambda t: t + "max_steps = 1e6\n",
                              r"\[fatigue\] max_steps: expected an integer"),
     "E <= 0": (lambda t: _edit(t, "E = 10e9", "E = -1.0"),
-               r"\[material\] E: expected a value > 0 Pa, got -1.0"),
+               r"\[material\] E: expected a value >= 1000 Pa, got -1.0"),
     "d <= 0": (lambda t: _edit(t, "diameter = 0.002", "diameter = 0.0"),
-               r"\[packing\] diameter: expected a value > 0 m"),
+               r"\[packing\] diameter: expected a value >= 1e-06 m"),
     "a0 >= b": (lambda t: _edit(t, "crack_length = 0.004", "crack_length = 0.012"),
                 r"\[specimen\] crack_length = 0.012 m leaves no intact ligament; expected a0 < b"),
     "D1 out of range": (lambda t: t + "D1 = 1.5\n", r"\[fatigue\] D1: expected a value < 1"),
@@ -70,7 +70,7 @@ def test_bad_case_is_refused(tmp_path, name):
     out = tmp_path / "out.h5"
     proc = run_cli("run", case, "-o", out)
     _check_one_line(proc, re.escape(str(case)), pattern)
-    assert not out.exists() and not (tmp_path / "out.h5.partial").exists()
+    assert not list(tmp_path.glob("out.h5*"))
     assert not (tmp_path / "outputs").exists()
 
 
