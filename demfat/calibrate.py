@@ -22,6 +22,7 @@ import numpy as np
 import tomli_w
 
 from demfat.errors import InputError
+from demfat.files import writable_folder, write_text
 
 FITS = {"C": ("C",), "C,M": ("C", "M"), "M,C": ("C", "M")}
 
@@ -147,6 +148,15 @@ def calibrate(case, data_path, fit="C", output=None) -> Calibration:
     names = FITS[fit]
     points = read_measurements(data_path)
     n_meas, a = points[:, 0], points[:, 1]
+    a0 = case.specimen.crack_length
+    below = np.flatnonzero(a < a0)
+    if len(below):
+        i = below[0]
+        raise InputError(f"{data_path}: data row {i + 1}: a = {a[i]:g} m lies below the "
+                         f"initial crack a0 = {a0:g} m of {case.source}; measured crack lengths "
+                         "start at a0")
+    path = calibrated_path(case, output)
+    writable_folder(path.parent, "calibrated case")
     model = growth_model(case, a_max=float(a.max()))
     a_hi = model.a_break[-1]
     beyond = np.flatnonzero(a > a_hi + 1e-12)
@@ -174,7 +184,7 @@ def calibrate(case, data_path, fit="C", output=None) -> Calibration:
     m_fit = float(sol.x[1]) if "M" in names else m0
     result = Calibration(names, c_fit, m_fit, c0, m0, n_meas, a,
                          model.crack(n_meas, c_fit, m_fit))
-    result.path = write_calibrated(case, c_fit, m_fit, output, data_path)
+    result.path = write_calibrated(case, c_fit, m_fit, path, data_path)
     return result
 
 
@@ -190,11 +200,11 @@ def write_calibrated(case, c, m, output=None, data_path=None) -> Path:
     info["description"] = (info.get("description", "") + ("; " if info.get("description") else "")
                            + note)
     data.get("output", {}).pop("path", None)
+    return write_text(calibrated_path(case, output), tomli_w.dumps(data))
+
+
+def calibrated_path(case, output=None) -> Path:
+    """``output``, or <case>_calibrated.toml beside the case file."""
     source = Path(case.source)
-    path = Path(output) if output is not None else source.with_name(
+    return Path(output) if output is not None else source.with_name(
         f"{source.stem}_calibrated.toml")
-    try:
-        path.write_text(tomli_w.dumps(data))
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write the calibrated case ({exc.strerror})") from None
-    return path

@@ -4,6 +4,7 @@ Matplotlib ``Figure`` objects with the Agg canvas: no pyplot, no display needed.
 drawn as a line, the DEM as a line with sparse markers; every axis carries its unit.
 """
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -211,14 +212,24 @@ def read_points(path):
 def make_figures(results, figures=FIGURES, out_dir=".", fmt="png", data=None):
     """Write the requested figures; returns their paths. Multi-result figures (ratio, crack)
     are named after all cases, the others after each case."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from demfat.errors import InputError
+    from demfat.files import temporary, writable_folder
+
+    out_dir = writable_folder(out_dir, "figures")
     stem = "+".join(r.name for r in results)
     written = []
 
     def save(fig, name):
+        """Draw into a unique temporary file, then rename it over ``name``."""
         path = out_dir / f"{name}.{fmt}"
-        fig.savefig(path, dpi=150)
+        tmp = temporary(path, f".{fmt}")
+        try:
+            fig.savefig(tmp, dpi=150, format=fmt)
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write the figure ({exc.strerror})") from None
+        finally:
+            tmp.unlink(missing_ok=True)
         written.append(path)
 
     for figure in figures:

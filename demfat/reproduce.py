@@ -14,6 +14,7 @@ from pathlib import Path
 from demfat import __version__
 from demfat.compare import compare_compliance, compare_theory, result_case
 from demfat.errors import DemfatError
+from demfat.files import writable_folder, write_text
 from demfat.compare import g_table
 from demfat.paper import PLATE_DIAMETERS_MM, beam_case_text, plate_case_text
 from demfat.plotting import make_figures
@@ -33,12 +34,12 @@ def _run(case_file: Path, out: Path):
 def reproduce_plate(out_dir, jobs=2, log=print) -> Path:
     """Run, compare and plot the three plates; returns the path of REPORT.md."""
     out_dir = Path(out_dir)
-    (out_dir / "cases").mkdir(parents=True, exist_ok=True)
+    writable_folder(out_dir / "cases", "reproduction")
     start = time.perf_counter()
     cases = []
     for d in PLATE_DIAMETERS_MM:
         f = out_dir / "cases" / f"plate_d{d}.toml"
-        f.write_text(plate_case_text(d))
+        write_text(f, plate_case_text(d))
         cases.append((f, out_dir / f"plate_d{d}.h5"))
     log(f"running {len(cases)} plates with {jobs} job(s) ...")
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -50,7 +51,8 @@ def reproduce_plate(out_dir, jobs=2, log=print) -> Path:
     figures = make_figures(results, out_dir=out_dir / "figures")
     total = time.perf_counter() - start
     report = out_dir / "REPORT.md"
-    report.write_text(_report(results, theory, compliance, figures, walls, total, jobs, out_dir))
+    write_text(report, _report(results, theory, compliance, figures, walls, total, jobs,
+                               out_dir))
     log(f"wrote {report} ({total:.1f} s)")
     return report
 
@@ -123,10 +125,10 @@ def _report(results, theory, compliance, figures, walls, total, jobs, out_dir):
 def reproduce_beam(out_dir, jobs=1, log=print) -> Path:
     """Run, compare and plot the beam of Sec. 4.2; returns the path of REPORT.md."""
     out_dir = Path(out_dir)
-    (out_dir / "cases").mkdir(parents=True, exist_ok=True)
+    writable_folder(out_dir / "cases", "reproduction")
     start = time.perf_counter()
     case_file = out_dir / "cases" / "beam_bazant_xu.toml"
-    case_file.write_text(beam_case_text())
+    write_text(case_file, beam_case_text())
     out = out_dir / "beam_bazant_xu.h5"
     log("running the beam ...")
     wall = _run(case_file, out)
@@ -137,18 +139,18 @@ def reproduce_beam(out_dir, jobs=1, log=print) -> Path:
     figures = make_figures([result], out_dir=out_dir / "figures")
     total = time.perf_counter() - start
     report = out_dir / "REPORT.md"
-    report.write_text(_beam_report(result, theory, cc, dem, disc, figures, wall, total))
+    write_text(report, _beam_report(result, theory, cc, dem, disc, figures, wall, total))
     log(f"wrote {report} ({total:.1f} s)")
     return report
 
 
 def reproduce_all(out_dir, jobs=2, log=print) -> Path:
     """The plates into out_dir/plate, the beam into out_dir/beam, and an index REPORT.md."""
-    out_dir = Path(out_dir)
+    out_dir = writable_folder(out_dir, "reproduction")
     plate = reproduce_plate(out_dir / "plate", jobs, log)
     beam = reproduce_beam(out_dir / "beam", jobs, log)
     report = out_dir / "REPORT.md"
-    report.write_text("\n".join([
+    write_text(report, "\n".join([
         "# demfat: reproduction of the paper", "",
         f"demfat {__version__}.", "",
         f"- Sec. 4.1, double-edge-cracked plate: [plate/REPORT.md]({plate.relative_to(out_dir)})",
