@@ -341,6 +341,12 @@ def _check_value(where, f, value):
     return value
 
 
+def _quoted(key):
+    """A key as the user wrote it, escaped where it holds characters that would break the
+    one-line message (control characters, line separators)."""
+    return f"'{key}'" if key.isprintable() else repr(key)
+
+
 def _suggest(key, valid):
     close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
     if not close:
@@ -363,7 +369,8 @@ def _section(source, name, cls, table, specimen_kind=None):
     valid = [k for k, f in fields.items() if applies(f)]
     for key in table:
         if key not in fields:
-            raise CaseError(f"{source}: unknown key '{key}' in [{name}]{_suggest(key, valid)}")
+            raise CaseError(f"{source}: unknown key {_quoted(key)} in [{name}]"
+                            f"{_suggest(key, valid)}")
         if not applies(fields[key]):
             owner = " or ".join(f"'{k}'" for k in fields[key].metadata["kinds"])
             raise CaseError(f"{source}: [{name}] {key}: not a key of a '{specimen_kind}' "
@@ -473,7 +480,8 @@ def parse_case(text: str, source: str = "<case>") -> Case:
     valid = ["schema_version", *SECTIONS]
     for key in data:
         if key not in valid:
-            raise CaseError(f"{source}: unknown table or key '{key}'{_suggest(key, valid)}")
+            raise CaseError(f"{source}: unknown table or key {_quoted(key)}"
+                            f"{_suggest(key, valid)}")
     parts = {}
     table = data.get("specimen")
     kind = table.get("kind") if isinstance(table, dict) else None
