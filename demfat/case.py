@@ -515,6 +515,26 @@ def load_case(path) -> Case:
     return parse_case(text, str(path))
 
 
+def bounds_text(f) -> str:
+    """The admissible values of a key in words: type, range with unit, finiteness, choices."""
+    m = f.metadata
+    if m["choices"]:
+        return "one of " + ", ".join(f"'{c}'" for c in m["choices"])
+    parts = [f"{word} {m[b]:g}" for b, word in (("gt", ">"), ("ge", ">="), ("lt", "<"),
+                                                 ("le", "<=")) if m[b] is not None]
+    text = _kind_name(m["kind"]) + (" " + ", ".join(parts) if parts else "")
+    text += f" {m['units']}" if parts and m["units"] else ""
+    if m["kind"] is float and not m["finite"]:
+        text += " (inf admitted)"
+    return text
+
+
+def bounds_rows():
+    """(table, key, admissible values) of every key, for the documentation."""
+    return [(name, f.name, bounds_text(f)) for name, cls in SECTIONS.items()
+            for f in dataclasses.fields(cls)]
+
+
 def reference_rows():
     """(table, key, type, unit, default, doc) of every key, for documentation."""
     rows = []

@@ -323,3 +323,13 @@ def test_run_help_names_its_default():
     text = " ".join(" ".join(lines).split())
     assert status == 0 and "default:  path" not in text
     assert "the case's output" in text and "outputs/<case name>.h5" in text
+
+
+def test_every_bound_is_documented():
+    """docs/results-and-errors.md lists every key's admissible values as the schema has them."""
+    from conftest import ROOT
+    from demfat.case import bounds_rows
+
+    doc = (ROOT / "docs" / "results-and-errors.md").read_text()
+    for table, key, bounds in bounds_rows():
+        assert f"| `[{table}] {key}` | {bounds} |" in doc, (table, key)
