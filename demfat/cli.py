@@ -99,6 +99,7 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary.")):
     """Run the fatigue simulation of a case and write its HDF5 history."""
     stop = _StopRequest()
+    previous = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     try:
         signal.signal(signal.SIGINT, stop)
         signal.signal(signal.SIGTERM, stop)
@@ -121,6 +122,9 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         _fail(str(exc), 1)
     except KeyboardInterrupt:
         _fail("interrupted; no result written (an earlier result is unchanged)", 130)
+    finally:  # the caller's handlers back (the command can run inside another program)
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
     if not summary.written:  # ended in the set-up: one line, nothing written
         _fail(f"run {summary.status}: {summary.stop_reason}",
               130 if summary.status == "interrupted" else 1)
