@@ -113,8 +113,8 @@ def test_bad_result_files(tmp_path, runs, kind):
 def test_info_and_validate(runs):
     proc = run_cli("info", runs["plate_d2"])
     assert proc.returncode == 0
-    for needle in ("plate_d2", "complete", "a/b reached a_rel_max", "implicit", "14001",
-                   "a/b = 0.8000"):
+    for needle in ("plate_d2", "complete", "a/b reached a_rel_max", "implicit",
+                   "steps        14000", "a/b = 0.8000"):  # 14 contacts of 1,000 steps
         assert needle in proc.stdout
     proc = run_cli("validate", CASES / "plate_d1.toml")
     assert proc.returncode == 0 and "16000 particles" in proc.stdout

@@ -333,3 +333,18 @@ def test_every_bound_is_documented():
     doc = (ROOT / "docs" / "results-and-errors.md").read_text()
     for table, key, bounds in bounds_rows():
         assert f"| `[{table}] {key}` | {bounds} |" in doc, (table, key)
+
+
+def test_version_1_results_are_still_read(tmp_path, done):
+    """A format-version-1 result (TOML texts as scalar strings) still opens."""
+    import h5py
+
+    out = copy_of(done, tmp_path)
+    with h5py.File(out, "r+") as f:
+        for key in ("case_toml", "resolved_toml"):
+            text = f["input"][key][()].tobytes().decode()
+            del f["input"][key]
+            f["input"].create_dataset(key, data=text)
+        f.attrs["format_version"] = 1
+    r = open_result(out)
+    assert r.case_toml == SMOKE and r.attrs["format_version"] == 1
