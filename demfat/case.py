@@ -19,6 +19,7 @@ from pathlib import Path
 import tomli_w
 
 from demfat.errors import InputError
+from demfat.files import TEMP_SUFFIX_MAX
 
 SCHEMA_VERSION = 1
 REQUIRED = dataclasses.MISSING
@@ -52,20 +53,31 @@ class CaseError(InputError):
     """A case file that cannot be run, with the file and the key it concerns."""
 
 
+#: Largest length of a specimen key, m: beyond any laboratory or structural specimen, and a
+#: bound that keeps lengths / diameter far from overflow.
+LENGTH_MAX = 1e3
+#: Longest [case] name, bytes: the longest file derived from it, the temporary file of a
+#: calibrated case's result "<name>_calibrated.h5.<pid>.<random>.partial", fits NAME_MAX = 255.
+NAME_MAX = 255 - len("_calibrated.h5") - TEMP_SUFFIX_MAX
+
 #: Specimen kinds; keys marked with ``kinds`` belong to those kinds only.
 SPECIMEN_KINDS = ("plate", "beam")
 
 
 def param(doc, units="", default=REQUIRED, kind=float, gt=None, ge=None, lt=None, le=None,
-          choices=None, kinds=None, default_doc=None):
+          choices=None, kinds=None, default_doc=None, finite=True):
     """A case key: its documentation, unit, default (REQUIRED if none) and admissible range.
+
+    A float key must be finite unless ``finite=False`` (then inf is admitted, e.g. "no
+    limit"); the bounds ``gt``, ``ge``, ``lt``, ``le`` are the physically sensible range.
 
     ``kinds`` (specimen kinds) restricts the key to those specimens: it is refused for the
     others, and required only for them. Such a field holds None when it does not apply.
     ``default_doc`` describes a default computed from other keys (the field then holds None).
     """
     meta = dict(doc=doc, units=units, kind=kind, gt=gt, ge=ge, lt=lt, le=le, choices=choices,
-                kinds=kinds, required=default is REQUIRED, default_doc=default_doc)
+                kinds=kinds, required=default is REQUIRED, default_doc=default_doc,
+                finite=finite and kind is float)
     if kinds is not None:
         return field(default=None if default is REQUIRED else default, metadata=meta)
     if default is REQUIRED:
@@ -85,23 +97,24 @@ PLATE, BEAM = ("plate",), ("beam",)
 @dataclass(frozen=True, kw_only=True)
 class SpecimenSpec:
     kind: str = param("specimen type", kind=str, choices=SPECIMEN_KINDS)
-    width: float = param("plate width 2b", "m", gt=0, kinds=PLATE)
-    height: float = param("plate height h", "m", gt=0, kinds=PLATE)
-    depth: float = param("beam depth H", "m", gt=0, kinds=BEAM)
-    span: float = param("beam span S, support to support", "m", gt=0, kinds=BEAM)
+    width: float = param("plate width 2b", "m", gt=0, le=LENGTH_MAX, kinds=PLATE)
+    height: float = param("plate height h", "m", gt=0, le=LENGTH_MAX, kinds=PLATE)
+    depth: float = param("beam depth H", "m", gt=0, le=LENGTH_MAX, kinds=BEAM)
+    span: float = param("beam span S, support to support", "m", gt=0, le=LENGTH_MAX,
+                        kinds=BEAM)
     length: float = param("beam total length L, with the overhang beyond the supports", "m",
-                          gt=0, kinds=BEAM)
-    thickness: float = param("out-of-plane thickness w", "m", gt=0)
+                          gt=0, le=LENGTH_MAX, kinds=BEAM)
+    thickness: float = param("out-of-plane thickness w", "m", ge=1e-6, le=LENGTH_MAX)
     crack_length: float = param("initial crack length a0 (plate: of each edge crack; beam: "
-                                "from the bottom at mid-span)", "m", ge=0)
+                                "from the bottom at mid-span)", "m", ge=0, le=LENGTH_MAX)
     crack_edges: str = param("edges with an initial crack", default="double", kind=str,
                              choices=("double",), kinds=PLATE)
     platen_width: float = param("beam: width of the loading platen at the top centre; the load "
                                 "is shared by the top particles under it", "m", default=None,
-                                gt=0, kinds=BEAM, default_doc="2 d")
+                                gt=0, le=LENGTH_MAX, kinds=BEAM, default_doc="2 d")
     initial_p: float = param("beam: p of Eq. 13 that sets the damage of the partly cracked tip "
                              "contact from a_c0 = a0 - n d (the paper: 2.85); omitted: measured "
-                             "on the model", "", default=None, gt=-1, kinds=BEAM,
+                             "on the model", "", default=None, gt=-1, le=1e6, kinds=BEAM,
                              default_doc="measured")
 
 
@@ -114,43 +127,46 @@ class PackingSpec:
     kind: str = param("particle arrangement: 'square' lattice, 'hex' (triangular) lattice or "
                       "'random' polydisperse discs (docs/packings.md)", default="square",
                       kind=str, choices=("square", "hex", "random"))
-    diameter: float = param("particle diameter d (random: the mean diameter)", "m", gt=0)
-    size_ratio: float = param("random: d_max/d_min, radii uniform between", default=1.5, ge=1)
+    diameter: float = param("particle diameter d (random: the mean diameter)", "m", ge=1e-6,
+                            le=10.0)
+    size_ratio: float = param("random: d_max/d_min, radii uniform between", default=1.5, ge=1,
+                              le=10.0)
     seed: int = param("random: seed of the radii; the same seed gives the same packing",
-                      default=0, kind=int, ge=0)
+                      default=0, kind=int, ge=0, le=2**63 - 1)
     gap_tolerance: float = param("random: largest gap bonded between two discs, as a fraction "
                                  "of the mean diameter", default=0.15, ge=0, lt=1)
 
 
 @dataclass(frozen=True, kw_only=True)
 class MaterialSpec:
-    E: float = param("Young's modulus E (plane stress)", "Pa", gt=0)
+    E: float = param("Young's modulus E (plane stress)", "Pa", ge=1e3, le=1e13)
     nu: float | None = param("plane-stress Poisson's ratio the bond stiffnesses are calibrated "
                              "to (square: 0 only; hex: 0 <= nu < 1/3; random: see "
                              "docs/packings.md); required for hex and random unless kn is "
-                             "given", "", default=None, default_doc="0 (square)")
+                             "given", "", default=None, ge=-1, lt=0.5, default_doc="0 (square)")
     kn: float | None = param("intact normal contact stiffness k_n0 (default E * thickness)",
-                             "N/m", default=None, gt=0)
+                             "N/m", default=None, ge=1e-3, le=1e16)
     ks: float | None = param("intact shear contact stiffness k_s0 (default E * thickness)",
-                             "N/m", default=None, gt=0)
+                             "N/m", default=None, ge=1e-3, le=1e16)
     density: float = param("particle density (explicit solver without density scaling)",
-                           "kg/m^3", default=2500.0, gt=0)
+                           "kg/m^3", default=2500.0, ge=1.0, le=1e5)
 
 
 @dataclass(frozen=True, kw_only=True)
 class ParisSpec:
     C: float = param("Paris coefficient C of da/dN = C (sqrt(G E) / K_ref)^M (Eq. 16)",
-                     "m/cycle", gt=0)
-    M: float = param("Paris exponent M", "", gt=0)
-    K_ref: float = param("reference stress intensity K_ref", "Pa m^0.5", default=1.0, gt=0)
+                     "m/cycle", gt=0, le=1.0)
+    M: float = param("Paris exponent M", "", gt=0, le=100.0)
+    K_ref: float = param("reference stress intensity K_ref", "Pa m^0.5", default=1.0, ge=1e-3,
+                         le=1e12)
 
 
 @dataclass(frozen=True, kw_only=True)
 class LoadingSpec:
     sigma: float = param("plate: maximum stress of the 0 -> sigma cycle", "Pa", gt=0,
-                         kinds=PLATE)
+                         le=1e10, kinds=PLATE)
     force: float = param("beam: maximum force F of the 0 -> F cycle at mid-span", "N", gt=0,
-                         kinds=BEAM)
+                         le=1e9, kinds=BEAM)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -162,17 +178,19 @@ class FatigueSpec:
                               "'fixed' (every step dD = dD_max)", default="adaptive", kind=str,
                               choices=("adaptive", "fixed"))
     rtol: float = param("adaptive step control: relative local error per step", default=1e-3,
-                        gt=0, le=0.5)
+                        ge=1e-9, le=0.5)
     dD_max: float | None = param("largest damage increment of a tip per step (default 0.2 "
-                                 "adaptive, 1e-3 fixed)", default=None, gt=0, le=1)
+                                 "adaptive, 1e-3 fixed)", default=None, ge=1e-9, le=1)
     D1: float = param("damage imposed to start each tip contact (Sec. 3.2)", default=1e-4,
-                      gt=0, lt=1)
+                      ge=1e-8, lt=1)
     a_rel_max: float = param("stop when a/b (plate) or a/H (beam) reaches this", default=0.8,
                              gt=0, lt=1)
     N0: float = param("cycle count at the initial crack (the beam of Sec. 4.2 starts at 10)",
-                      "cycles", default=0.0, ge=0)
-    N_max: float = param("stop when N reaches this", "cycles", default=math.inf, gt=0)
-    max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0)
+                      "cycles", default=0.0, ge=0, le=1e15)
+    N_max: float = param("stop when N reaches this (inf: no limit)", "cycles",
+                         default=math.inf, gt=0, finite=False)
+    max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0,
+                           le=10**12)
 
     @property
     def step_cap(self) -> float:
@@ -194,15 +212,15 @@ class SolverSpec:
                          choices=("local", "viscous"))
     alpha: float = param("explicit: local damping coefficient", default=0.7, ge=0, lt=1)
     tolerance: float = param("explicit: unbalanced-force ratio at equilibrium", default=1e-5,
-                             gt=0, lt=1)
+                             ge=1e-14, lt=1)
     ratio: str = param("explicit: 'mean' or 'max' unbalanced force over the mean contact force",
                        default="mean", kind=str, choices=("mean", "max"))
     max_sweeps: int = param("explicit: sweeps allowed for one equilibrium", default=10_000_000,
-                            kind=int, gt=0)
+                            kind=int, gt=0, le=10**12)
     safety: float = param("explicit: fraction of the critical time step", default=0.8, gt=0,
                           le=1)
     threads: int = param("explicit: threads of the sweep (one block per thread, at least "
-                         "2,048 contacts each)", default=1, kind=int, ge=1)
+                         "2,048 contacts each)", default=1, kind=int, ge=1, le=256)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -332,6 +350,8 @@ def _check_value(where, f, value):
         value = float(value)
         if math.isnan(value):
             raise CaseError(f"{where}: expected a number, got nan")
+        if meta["finite"] and not math.isfinite(value):
+            raise CaseError(f"{where}: expected a finite number, got {value!r}")
     if meta["choices"] and value not in meta["choices"]:
         options = ", ".join(repr(c) for c in meta["choices"])
         raise CaseError(f"{where}: expected one of {options}, got {value!r}")
@@ -342,6 +362,12 @@ def _check_value(where, f, value):
         if b is not None and not test(value, b):
             raise CaseError(f"{where}: expected a value {word} {b:g}{unit}, got {value!r}")
     return value
+
+
+def _quoted(key):
+    """A key as the user wrote it, escaped where it holds characters that would break the
+    one-line message (control characters, line separators)."""
+    return f"'{key}'" if key.isprintable() else repr(key)
 
 
 def _suggest(key, valid):
@@ -366,7 +392,8 @@ def _section(source, name, cls, table, specimen_kind=None):
     valid = [k for k, f in fields.items() if applies(f)]
     for key in table:
         if key not in fields:
-            raise CaseError(f"{source}: unknown key '{key}' in [{name}]{_suggest(key, valid)}")
+            raise CaseError(f"{source}: unknown key {_quoted(key)} in [{name}]"
+                            f"{_suggest(key, valid)}")
         if not applies(fields[key]):
             owner = " or ".join(f"'{k}'" for k in fields[key].metadata["kinds"])
             raise CaseError(f"{source}: [{name}] {key}: not a key of a '{specimen_kind}' "
@@ -456,6 +483,12 @@ def _check_limits(source, case):
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", case.case.name):
         raise CaseError(f"{source}: [case] name = {case.case.name!r}: expected letters, digits "
                         "and _ . + - only (it names the result file)")
+    if len(case.case.name) > NAME_MAX:
+        raise CaseError(f"{source}: [case] name: {len(case.case.name)} characters; expected at "
+                        f"most {NAME_MAX} (the file names made from it must fit 255 bytes)")
+    fa = case.fatigue
+    if not fa.N_max > fa.N0:
+        raise CaseError(f"{source}: [fatigue] N_max = {fa.N_max:g} must exceed N0 = {fa.N0:g}")
 
 
 def _particles(source, key, value, d, minimum):
@@ -503,7 +536,8 @@ def parse_case(text: str, source: str = "<case>") -> Case:
     valid = ["schema_version", *SECTIONS]
     for key in data:
         if key not in valid:
-            raise CaseError(f"{source}: unknown table or key '{key}'{_suggest(key, valid)}")
+            raise CaseError(f"{source}: unknown table or key {_quoted(key)}"
+                            f"{_suggest(key, valid)}")
     parts = {}
     table = data.get("specimen")
     kind = table.get("kind") if isinstance(table, dict) else None
@@ -538,17 +572,15 @@ def load_case(path) -> Case:
     return parse_case(text, str(path))
 
 
-def reference_rows():
-    """(table, key, type, unit, default, doc) of every key, for documentation."""
-    rows = []
-    for name, cls in SECTIONS.items():
-        for f in dataclasses.fields(cls):
-            m = f.metadata
-            if m["required"]:
-                default = "required"
-            elif m["default_doc"]:
-                default = m["default_doc"]
-            else:
-                default = repr(f.default)
-            rows.append((name, f.name, m["kind"].__name__, m["units"], default, m["doc"]))
-    return rows
+def bounds_text(f) -> str:
+    """The admissible values of a key in words: type, range with unit, finiteness, choices."""
+    m = f.metadata
+    if m["choices"]:
+        return "one of " + ", ".join(f"'{c}'" for c in m["choices"])
+    parts = [f"{word} {m[b]:g}" for b, word in (("gt", ">"), ("ge", ">="), ("lt", "<"),
+                                                 ("le", "<=")) if m[b] is not None]
+    text = _kind_name(m["kind"]) + (" " + ", ".join(parts) if parts else "")
+    text += f" {m['units']}" if parts and m["units"] else ""
+    if m["kind"] is float and not m["finite"]:
+        text += " (inf admitted)"
+    return text

@@ -46,17 +46,6 @@ def _default(f):
     return f"`{_number(value)}`"
 
 
-def _admissible(f):
-    """Allowed values of a key: its choices or its bounds, in words."""
-    meta = f.metadata
-    if meta.get("choices"):
-        return ", ".join(f'`"{c}"`' if isinstance(c, str) else f"`{c}`"
-                         for c in meta["choices"])
-    parts = [f"{word} {_number(meta[key])}" for key, word in
-             (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")) if meta.get(key) is not None]
-    return " and ".join(parts) if parts else "–"
-
-
 def _cell(text):
     return str(text).replace("|", "\\|").replace("\n", " ")
 
@@ -68,13 +57,12 @@ def case_reference() -> str:
     lines = [HEADER.format(version=schema.SCHEMA_VERSION, optional=optional)]
     for name, cls in schema.SECTIONS.items():
         lines += ["", f"## [{name}]", "",
-                  "| key | type | unit | default | allowed | specimen kinds | meaning |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| key | default | admissible values | specimen kinds | meaning |",
+                  "|---|---|---|---|---|"]
         for f in dataclasses.fields(cls):
             meta = f.metadata
             kinds = ", ".join(meta["kinds"]) if meta["kinds"] else "all"
-            row = (f"`{f.name}`", meta["kind"].__name__, meta["units"] or "–", _default(f),
-                   _admissible(f), kinds, meta["doc"])
+            row = (f"`{f.name}`", _default(f), schema.bounds_text(f), kinds, meta["doc"])
             lines.append("| " + " | ".join(_cell(c) for c in row) + " |")
     return "\n".join(lines) + "\n"
 
