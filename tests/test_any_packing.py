@@ -141,3 +141,26 @@ def test_unequal_discs_use_their_arms():
     x = np.column_stack([u[:, :2], u[:, 2] * r]).ravel()  # phi = r theta
     assert bs[0] @ x[dofs[0]] == pytest.approx(expected_s)
     assert pk.facet_length[0] == pytest.approx(2e-3)
+
+
+def test_hex_lattice_g_matches_lefm_per_projected_length():
+    """The DENT plate (2b = 100 mm, a0 = 12 mm) on a hex packing, d = 2 mm, k_s = k_n
+    (nu = 0, E = sqrt(3) k_n / t): breaking the bonds across mid-height one pair at a time,
+    G per unit l_c (the facet projected on the crack) is K^2/E of Eq. 17 within 5 % for
+    0.28 <= a/b <= 0.78. Measured 0.973-1.023; per unit raw facet length it would be
+    sqrt(3)/2 of that (DESIGN 6.4 measured 0.953-0.992 at nu = 0.2)."""
+    from conftest import crack_line
+    from demfat.compliance import break_sequence
+    from demfat.theory import plate_k
+
+    d = 2e-3
+    sp = _plate_on(hex_packing(50, 92, d), 0.012)
+    b, n0 = sp.ref_length, int(sp.damage0.sum()) // 2
+    assert np.allclose(sp.a0, 0.012, rtol=1e-12)  # half a d without a bond, then 11 bonds
+    paths = [crack_line(sp, k)[n0:int(0.8 * b / (d / 2))] for k in range(2)]
+    cc = break_sequence(ImplicitSolver.for_specimen(sp), sp, paths)
+    modulus = math.sqrt(3) * PLATE["kn"] / PLATE["thickness"]
+    ratio = cc.g / (plate_k(cc.a_mid, b, PLATE["sigma"]) ** 2 / modulus)
+    window = (cc.a_mid / b >= 0.28) & (cc.a_mid / b <= 0.78)
+    assert window.sum() >= 24 and np.all(cc.length == pytest.approx(d / 2))
+    assert np.all(np.abs(ratio[window] - 1) < 0.05), ratio[window]
