@@ -133,6 +133,8 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         typer.echo(f"{s.case_name}: {s.status} ({s.stop_reason})")
         typer.echo(f"  lattice      {s.n_particles} particles, {s.n_contacts} contacts, "
                    f"solver {s.solver}")
+        if s.model_text():
+            typer.echo(f"  packing      {s.model_text()}")
         if s.kind == "beam" and s.dimensions:
             typer.echo("  dimensions   " + ", ".join(
                 f"{k} {1e3 * v:.4g} mm" for k, v in s.dimensions.items()) +
@@ -323,6 +325,7 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("scheme", a.get("scheme")),
             ("lattice", f"{la.get('n_particles')} particles, {la.get('n_contacts')} contacts, "
                         f"d = {la.get('diameter')} m"),
+            ("packing", _packing_text(a)),
             ("steps", r.steps),
             ("final N", f"{h['N'][-1]:.6g} cycles" if len(h["N"]) else "-"),
             ("final a", f"{h['a'][-1]:.6g} m (a/{'H' if a.get('specimen') == 'beam' else 'b'} = "
@@ -333,6 +336,18 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("format", f"{a.get('format')} v{a.get('format_version')}")]
     for key, value in rows:
         typer.echo(f"{key:<12} {value}")
+
+
+def _packing_text(attrs) -> str:
+    """Packing figures and elastic constants stored in a result's root attributes."""
+    if "packing" not in attrs:
+        return "-"
+    text = (f"{attrs['packing']}, fraction {attrs['packing_fraction']:.3f}, coordination "
+            f"{attrs['coordination']:.2f}, {attrs['n_bonds']} bonds; E_model = "
+            f"{attrs['E_model']:.4g} Pa, nu_model = {attrs['nu_model']:.4f}")
+    if "E_target" in attrs:
+        text += f" (targets {attrs['E_target']:.4g} Pa, {attrs['nu_target']:.4g})"
+    return text
 
 
 @app.command()

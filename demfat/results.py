@@ -109,7 +109,7 @@ class ResultWriter:
                        created=datetime.datetime.now(datetime.timezone.utc).isoformat(),
                        status="running", stop_reason="", case_name=case.case.name,
                        specimen=specimen.kind, solver=case.solver.kind,
-                       scheme=case.fatigue.scheme)
+                       scheme=case.fatigue.scheme, **specimen.model)
         inp = f.create_group("input")
         _text(inp, "case_toml", case.text)
         _text(inp, "resolved_toml", case.resolved_toml())

@@ -40,6 +40,21 @@ class RunSummary:
     initial_tip: str = ""  #: the partial initial crack's tip: a_c0, p used and D
     timing: dict = None  #: s: build, solver set-up (factorisation), loop, tip moves, output
     written: bool = True  #: False: the run ended before its first step and wrote nothing
+    model: dict = None  #: packing figures and elastic calibration (Specimen.model)
+
+    def model_text(self) -> str:
+        """Packing figures and the elastic constants reached, for the summary."""
+        m = self.model or {}
+        if not m:
+            return ""
+        text = (f"{m['packing']} packing, fraction {m['packing_fraction']:.3f}, coordination "
+                f"{m['coordination']:.2f}, {m['n_bonds']} bonds")
+        if m.get("rattlers"):
+            text += f", {m['rattlers']} rattlers removed"
+        text += f"; E = {m['E_model'] / 1e9:.4g} GPa, nu = {m['nu_model']:.4f}"
+        if "E_target" in m:
+            text += f" (targets {m['E_target'] / 1e9:.4g} GPa, {m['nu_target']:.4g})"
+        return text
 
     def timing_text(self) -> str:
         t = self.timing or {}
@@ -52,15 +67,58 @@ class RunSummary:
 
 def build_specimen(case: Case) -> Specimen:
     """The specimen a case describes (the plate of Sec. 4.1 or the beam of Sec. 4.2) on the
-    square packing of the case's diameter."""
-    sp = case.specimen
+    case's packing, with bond stiffnesses calibrated to the case's E and nu."""
+    from dataclasses import replace
+
+    sp, pk = case.specimen, case.packing
+    if pk.kind == "square":
+        if case.is_beam:
+            p = np.nan if sp.initial_p is None else sp.initial_p
+            specimen = square_beam(sp.depth, sp.span, sp.length, sp.thickness, pk.diameter,
+                                   sp.crack_length, case.loading.force, case.kn, case.ks,
+                                   case.platen_width, p)
+        else:
+            specimen = square_plate(sp.width, sp.height, sp.thickness, pk.diameter,
+                                    sp.crack_length, case.loading.sigma, case.kn, case.ks)
+        n = specimen.packing.n_particles
+        model = dict(packing="square", n_bonds=specimen.packing.n_contacts,
+                     coordination=2 * specimen.packing.n_contacts / n,
+                     packing_fraction=float(np.pi / 4), E_model=case.kn / sp.thickness,
+                     nu_model=0.0, E_target=case.material.E, nu_target=0.0)
+        return replace(specimen, model=model)
+    return _general_specimen(case)
+
+
+def _general_specimen(case: Case) -> Specimen:
+    """A plate or beam on a hexagonal or random packing filling the specimen's box, its bonds
+    calibrated to E and nu (demfat.calibration)."""
+    from dataclasses import replace
+
+    from demfat.calibration import calibrate
+    from demfat.generators import build_packing
+    from demfat.specimen import beam, outline, plate
+
+    sp, mat = case.specimen, case.material
+    box = (sp.length, sp.depth) if case.is_beam else (sp.width, sp.height)
+    packing, stats = build_packing(case.packing, *box)
+    cal = calibrate(packing, case.packing.kind, sp.thickness, mat.E, mat.nu, mat.kn, mat.ks)
+    x0, y0, x1, y1 = outline(packing)
     if case.is_beam:
         p = np.nan if sp.initial_p is None else sp.initial_p
-        return square_beam(sp.depth, sp.span, sp.length, sp.thickness, case.packing.diameter,
-                           sp.crack_length, case.loading.force, case.kn, case.ks,
-                           case.platen_width, p)
-    return square_plate(sp.width, sp.height, sp.thickness, case.packing.diameter,
-                        sp.crack_length, case.loading.sigma, case.kn, case.ks)
+        specimen = beam(packing, y1 - y0, sp.span, x1 - x0, sp.thickness, sp.crack_length,
+                        case.loading.force, cal.kn, cal.ks, case.platen_width, p)
+    else:
+        specimen = plate(packing, x1 - x0, y1 - y0, sp.thickness, sp.crack_length,
+                         case.loading.sigma, cal.kn, cal.ks)
+    model = dict(packing=stats.kind, n_bonds=stats.n_bonds, coordination=stats.coordination,
+                 packing_fraction=stats.packing_fraction, rattlers=stats.rattlers,
+                 E_model=cal.E_model, nu_model=cal.nu_model, E_c=cal.E_c, kappa=cal.kappa,
+                 calibrated=cal.targeted)
+    if cal.targeted:
+        model.update(E_target=mat.E, nu_target=mat.nu)
+    if stats.seed is not None:
+        model["seed"] = stats.seed
+    return replace(specimen, model=model)
 
 
 def fatigue_settings(case: Case) -> FatigueSettings:
@@ -219,4 +277,5 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
                       outcome.n_cycles, outcome.a_rel, float(last.get("first_ratio", np.nan)),
                       float(last.get("delta_ratio", np.nan)), specimen.packing.n_particles,
                       specimen.packing.n_contacts, case.solver.kind, wall, info,
-                      specimen.kind, specimen.dimensions, tip_text, timing)
+                      specimen.kind, specimen.dimensions, tip_text, timing,
+                      model=specimen.model)

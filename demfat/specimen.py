@@ -56,6 +56,9 @@ class Specimen:
     a_rel_name: str = "a/b"  #: how a/ref_length is named
     #: closed form of the intact delta_bar, m, where the packing has one (the square plate)
     delta_bar_intact: float | None = None
+    #: figures of the packing and of its elastic calibration (packing_fraction, coordination,
+    #: n_bonds, rattlers, E_model, nu_model, ...), written as root attributes of the result
+    model: dict = field(default_factory=dict)
 
     @property
     def n_tips(self) -> int:
@@ -68,10 +71,36 @@ def outline(packing):
     return float((x - r).min()), float((y - r).min()), float((x + r).max()), float((y + r).max())
 
 
-def boundary_layer(packing, axis, edge):
-    """Particles whose centre lies within one radius of the line ``coordinate[axis] = edge``."""
-    distance = np.abs(packing.positions[:, axis] - edge)
-    return np.flatnonzero(distance <= packing.radii * (1 + SLACK))
+def boundary_layer(packing, axis, edge, exposed=0.6):
+    """The particles that form the edge ``coordinate[axis] = edge`` of the outline: those seen
+    from outside that edge (the upper envelope of the discs along it) over at least
+    ``exposed`` of their diameter. On a lattice this is the outer row (the row behind is
+    hidden); on a random packing the ragged surface layer, whatever its depth.
+    """
+    pos, r = packing.positions, packing.radii
+    along = 1 - axis
+    mid = 0.5 * (pos[:, axis].min() + pos[:, axis].max())
+    sign = 1.0 if edge >= mid else -1.0
+    reach = sign * pos[:, axis] + r
+    near = np.flatnonzero(reach >= reach.max() - 4.0 * r.max())
+    x, h, rad = pos[near, along], sign * pos[near, axis], r[near]
+    step = 0.125 * float(r.min())
+    samples = np.arange((x - rad).min(), (x + rad).max() + step, step)
+    seen = np.zeros(len(near), np.int64)
+    order = np.argsort(x - rad, kind="stable")
+    for lo in range(0, len(samples), 512):  # blocks of samples, against the discs over them
+        xs = samples[lo:lo + 512]
+        cand = order[(x[order] - rad[order] < xs[-1]) & (x[order] + rad[order] > xs[0])]
+        if not len(cand):
+            continue
+        dx = xs[None, :] - x[cand, None]
+        inside = np.abs(dx) < rad[cand, None]
+        top = np.where(inside, h[cand, None] + np.sqrt(np.maximum(
+            rad[cand, None] ** 2 - dx**2, 0.0)), -np.inf)
+        best = np.argmax(top, axis=0)
+        hit = np.isfinite(top[best, np.arange(len(xs))])
+        np.add.at(seen, cand[best[hit]], 1)
+    return np.sort(near[seen * step >= exposed * 2.0 * rad])
 
 
 def nearest(packing, candidates, point):
