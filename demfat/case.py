@@ -194,6 +194,9 @@ class SolverSpec:
 class OutputSpec:
     path: str = param("result file (relative paths from the working directory); default "
                       "outputs/<case name>.h5", default="", kind=str)
+    frames: int = param("store the full field (displacements, rotations, damage and forces of "
+                        "every bond) every this many broken bonds and at the end; 0: none",
+                        default=0, kind=int, ge=0)
 
 
 SECTIONS = {

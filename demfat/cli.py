@@ -304,6 +304,21 @@ def reproduce(target: str = typer.Argument(..., help="plate (Sec. 4.1), beam (Se
     typer.echo(str(report))
 
 
+export_app = typer.Typer(help="Export results for other programs.", no_args_is_help=True)
+app.add_typer(export_app, name="export")
+
+
+@export_app.command("vtk")
+def export_vtk_cmd(result: Path = typer.Argument(..., metavar="RESULT.h5"),
+                   out_dir: Path = typer.Option(..., "-o", "--output-dir", metavar="DIR",
+                                                help="Folder of the .vtu and .pvd files.")):
+    """ParaView files: one .vtu per frame (particles, bonds, crack paths), .pvd with time N."""
+    from demfat.export import export_vtk
+
+    for path in _guard(lambda: export_vtk(result, out_dir)):
+        typer.echo(str(path))
+
+
 @app.command()
 def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
     """What a result holds: case, status, stop reason, solver, steps, final N and a."""

@@ -143,16 +143,18 @@ class _History:
 
 def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: float,
                 on_records=None, on_progress=None, chunk: int = 4096,
-                should_stop=None) -> FatigueOutcome:
+                should_stop=None, on_tip_move=None) -> FatigueOutcome:
     """Run the Sec. 3.2 loop on ``specimen`` with ``solver`` until a stop limit.
 
     ``on_records(dict of arrays)`` receives the history in blocks of rows; ``on_progress(steps,
     N, a_rel)`` is called every few hundred steps; ``should_stop()``, if given, after every
     step. Ctrl-C (KeyboardInterrupt) or ``should_stop()`` ends the run with status
     "interrupted"; a solver failure ends it with status "failed". Rows computed before either
-    are delivered.
+    are delivered. ``on_tip_move(bonds broken since the start, N, mean a (m), solver)`` is
+    called after each tip move, with the solver at the new tips' start.
     """
-    loop = _Loop(specimen, solver, settings, delta_bar_intact, on_progress, should_stop)
+    loop = _Loop(specimen, solver, settings, delta_bar_intact, on_progress, should_stop,
+                 on_tip_move)
     history = _History(specimen.n_tips, chunk, on_records)
     start = time.perf_counter()
     try:
@@ -177,9 +179,9 @@ class _FinalFracture(Exception):
 
 class _Loop:
     def __init__(self, specimen, solver, settings, delta_bar_intact, on_progress,
-                 should_stop=None):
+                 should_stop=None, on_tip_move=None):
         self.sp, self.solver, self.s = specimen, solver, settings
-        self.should_stop = should_stop
+        self.should_stop, self.on_tip_move = should_stop, on_tip_move
         self.dbar0 = delta_bar_intact
         self.on_progress = on_progress
         n = specimen.n_tips
@@ -545,10 +547,14 @@ class _Loop:
         """Break the tip contacts that reached D = 1 and start the next ones."""
         start = time.perf_counter()
         try:
-            return self.move_tips(ends)
+            reason = self.move_tips(ends)
         finally:
             self.tip_move_time += time.perf_counter() - start
             self.tip_moves += 1
+        if reason is None and self.on_tip_move is not None:
+            self.on_tip_move(int(self.broken.sum()), self.n_cycles,
+                             float(self.a_tip().mean()), self.solver)
+        return reason
 
     def move_tips(self, ends):
         self.broken[ends] += 1

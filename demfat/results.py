@@ -18,6 +18,7 @@ import numpy as np
 from demfat import __version__
 from demfat.errors import InputError
 from demfat.fatigue import HISTORY
+from demfat.frames import FIELDS, Frame
 
 FORMAT = "demfat-result"
 FORMAT_VERSION = 1
@@ -109,6 +110,19 @@ class ResultWriter:
             start = ds.shape[0]
             ds.resize(start + n, axis=0)
             ds[start:] = values
+        self.file.flush()
+
+    def add_frame(self, frame: Frame) -> None:
+        """Store a frame as /frames/<i> (attributes N, a, broken; datasets chunked and
+        gzip-compressed) and flush."""
+        frames = self.file.require_group("frames")
+        frames.attrs["description"] = "the field at the start, every K broken bonds, the end"
+        g = frames.create_group(str(len(frames)))
+        g.attrs.update(N=frame.n_cycles, a=frame.a, broken=frame.broken)
+        for name, (attr, units, description) in FIELDS.items():
+            ds = g.create_dataset(name, data=getattr(frame, attr), chunks=True,
+                                  compression="gzip", shuffle=True)
+            ds.attrs.update(units=units, description=description)
         self.file.flush()
 
     def finish(self, status, stop_reason, damage=None, crack_paths=(), contact_steps=(),
@@ -252,6 +266,20 @@ def write_group(path, group: str, datasets: dict, attrs=None) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def read_frames(path) -> list[Frame]:
+    """The frames of a result (/frames/<i>, in order); empty when it has none."""
+    with h5py.File(path, "r") as f:
+        group = f.get("frames")
+        if group is None:
+            return []
+        out = []
+        for key in sorted(group, key=int):
+            g = group[key]
+            out.append(Frame(float(g.attrs["N"]), float(g.attrs["a"]), int(g.attrs["broken"]),
+                             **{attr: g[name][()] for name, (attr, _, _) in FIELDS.items()}))
+        return out
 
 
 def read_history(path) -> dict:

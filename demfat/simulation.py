@@ -8,6 +8,7 @@ import numpy as np
 
 from demfat.case import Case
 from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.frames import FrameRecorder
 from demfat.results import ResultWriter, check_output
 from demfat.solvers import make_solver
 from demfat.errors import SolverFailure
@@ -109,9 +110,16 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
         writer.set_lattice_attrs(delta_bar_intact=dbar0)
         if should_stop is not None and should_stop():
             raise KeyboardInterrupt
+        frames = None
+        if case.output.frames:
+            frames = FrameRecorder(specimen, case.output.frames, writer.add_frame)
+            frames.start(solver, case.fatigue.N0)
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress,
-                              should_stop=should_stop)
+                              should_stop=should_stop, on_tip_move=frames)
+        if frames is not None and outcome.status == "complete":
+            frames.finish(solver, outcome.n_cycles, outcome.a_rel * specimen.ref_length,
+                          sum(len(p) for p in outcome.crack_paths))
     except (SolverFailure, KeyboardInterrupt) as exc:
         wall = time.perf_counter() - start
         status, reason = ("failed", str(exc)) if isinstance(exc, SolverFailure) else (

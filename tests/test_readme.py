@@ -7,11 +7,13 @@ from demfat.case import reference_rows
 from demfat.fatigue import HISTORY
 
 README = (ROOT / "README.md").read_text()
+#: The README and the topic pages under docs/.
+DOCS = README + "".join(p.read_text() for p in sorted((ROOT / "docs").glob("*.md")))
 
 
 def test_every_case_key_is_documented():
     for table, key, *_ in reference_rows():
-        assert re.search(rf"\| \[{table}\] \| `{re.escape(key)}` \|", README), (table, key)
+        assert re.search(rf"\| \[{table}\] \| `{re.escape(key)}` \|", DOCS), (table, key)
 
 
 def test_every_history_dataset_is_documented():
