@@ -237,16 +237,26 @@ def compare_compliance_cmd(results: list[Path] = _RESULTS,
 @app.command()
 def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
                                            help="Optional figure name (ratio, crack, damage, "
-                                                "tip; all when omitted), then result files."),
+                                                "tip; all when omitted), then result files; "
+                                                "or sweep DIR."),
          out_dir: Path = typer.Option(Path("."), "-o", "--output-dir", help="Folder."),
          fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
          data: Optional[Path] = typer.Option(None, "--data", metavar="CSV",
                                              help="Measured points N, a (SI) for `crack`.")):
-    """Draw the paper's figures (Fig. 6a ratio, 6b crack), the damage map and the tips."""
+    """Draw the paper's figures (Fig. 6a ratio, 6b crack), the damage map and the tips;
+    `plot sweep DIR` draws a sweep's ensemble."""
     from demfat.plotting import FIGURES, make_figures, read_points
 
     if fmt not in ("png", "pdf", "svg"):
         _fail(f"--format: expected png, pdf or svg, got {fmt!r}")
+    if items and items[0] == "sweep":
+        from demfat.sweep_plot import sweep_figures
+
+        if len(items) != 2:
+            _fail("plot sweep: expected one sweep folder (plot sweep DIR)")
+        for path in _guard(lambda: sweep_figures(items[1], out_dir, fmt)):
+            typer.echo(str(path))
+        return
     figures = FIGURES
     if items and items[0] in FIGURES + ("all",):
         figures = FIGURES if items[0] == "all" else (items[0],)
@@ -302,6 +312,71 @@ def reproduce(target: str = typer.Argument(..., help="plate (Sec. 4.1), beam (Se
     report = _guard(lambda: targets[target](out_dir, jobs,
                                             log=lambda m: typer.echo(m, err=True)))
     typer.echo(str(report))
+
+
+class _RunsProgress:
+    """A rich progress bar over a sweep's runs on stderr; a failed run gets its own line."""
+
+    def __init__(self, total, quiet):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+        from rich.progress import TimeElapsedColumn
+
+        self.console = Console(stderr=True)
+        self.bar = Progress(TextColumn("runs"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("{task.fields[note]}"), TimeElapsedColumn(),
+                            console=self.console, disable=quiet)
+        self.task = self.bar.add_task("runs", total=total, note="")
+        self.skipped = 0
+
+    def __call__(self, run, info):
+        label = ", ".join(f"{k} = {v!r}" for k, v in run.values.items())
+        if info["skipped"]:
+            self.skipped += 1
+        if info["status"] == "failed" and not info["skipped"]:
+            self.console.print(f"run {run.index} ({label}): failed: {info['stop_reason']}",
+                               markup=False, highlight=False)
+        note = f"{self.skipped} skipped" if self.skipped else ""
+        self.bar.update(self.task, advance=1, note=note)
+
+    def __enter__(self):
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.bar.stop()
+
+
+@app.command()
+def sweep(sweep_file: Path = typer.Argument(..., metavar="SWEEP.toml", help="Sweep file."),
+          out_dir: Path = typer.Option(..., "-o", "--output-dir", metavar="DIR",
+                                       help="Folder of the runs and the summary table."),
+          scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="tcp://HOST:PORT",
+                                                  help="A running dask scheduler (default: "
+                                                       "an embedded cluster)."),
+          retry_failed: bool = typer.Option(False, "--retry-failed",
+                                            help="Run the failed runs again."),
+          workers: Optional[int] = typer.Option(None, "--workers", min=1,
+                                                help="Embedded cluster: worker processes "
+                                                     "(default one per core)."),
+          quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar.")):
+    """Run a base case over varied keys on dask.distributed; writes DIR/summary.csv, .h5."""
+    from demfat.sweep import load_sweep
+    from demfat.sweep_run import run_sweep
+
+    plan = _guard(lambda: load_sweep(sweep_file, out_dir))
+    try:
+        with _RunsProgress(len(plan.runs), quiet) as progress:
+            outcome = _guard(lambda: run_sweep(plan, out_dir, scheduler, retry_failed, workers,
+                                               progress))
+    except KeyboardInterrupt:
+        _fail("sweep interrupted; the same command continues it", 130)
+    bad = [r for r in outcome.rows if r["status"] != "complete"]
+    typer.echo(f"{sweep_file}: {len(outcome.rows)} runs: {outcome.ran} run, {outcome.skipped} "
+               f"skipped, {len(bad)} not complete; {outcome.wall_time:.1f} s; summary "
+               f"{Path(out_dir) / 'summary.csv'}")
+    if bad:
+        raise typer.Exit(1)
 
 
 export_app = typer.Typer(help="Export results for other programs.", no_args_is_help=True)
