@@ -335,7 +335,7 @@ class _RunsProgress:
             self.skipped += 1
         if info["status"] == "failed" and not info["skipped"]:
             self.console.print(f"run {run.index} ({label}): failed: {info['stop_reason']}",
-                               markup=False, highlight=False)
+                               markup=False, highlight=False, soft_wrap=True)
         note = f"{self.skipped} skipped" if self.skipped else ""
         self.bar.update(self.task, advance=1, note=note)
 

@@ -109,13 +109,14 @@ def _probe(address):
 
 def _client(scheduler, workers):
     """(client, cluster): the external scheduler's, or an embedded LocalCluster's."""
+    if scheduler:
+        _probe(scheduler)
     try:
         from distributed import Client, LocalCluster
     except ImportError:
         raise InputError("demfat sweep needs dask.distributed: pip install 'demfat[sweep]'"
                          ) from None
     if scheduler:
-        _probe(scheduler)
         try:
             return Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s"), None
         except (OSError, TimeoutError) as exc:

@@ -29,8 +29,8 @@ def framed(tmp_path_factory):
     """The smoke plate with a frame every 2 broken bonds."""
     tmp = tmp_path_factory.mktemp("framed")
     out = tmp / "framed.h5"
-    proc = run_cli("run", _case_with(tmp, "[output]\nframes = 2\n"), "-o", out, "--quiet")
-    assert proc.returncode == 0, proc.stderr
+    case = load_case(_case_with(tmp, "[output]\nframes = 2\n"))
+    assert run_case(case, out).status == "complete"
     return out
 
 
