@@ -123,7 +123,8 @@ def _client(scheduler, workers):
             raise InputError(f"--scheduler {scheduler}: no dask scheduler answered ({exc}); "
                              "nothing written") from None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+                           processes=True, dashboard_address=None,
+                           silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
