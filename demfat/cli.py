@@ -343,7 +343,8 @@ class _RunsProgress:
         self.bar.start()
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, kind, *exc):
+        self.bar.live.transient = kind is not None  # an error leaves its one line only
         self.bar.stop()
 
 

@@ -268,6 +268,19 @@ def write_group(path, group: str, datasets: dict, attrs=None) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def read_outline(path):
+    """(root attributes, /history N, a and a_rel) of a result, or None when ``path`` is not a
+    readable demfat result: the quick look of a sweep at many results."""
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT:
+                return None
+            history = {k: f["history"][k][()] for k in ("N", "a", "a_rel")}
+            return {k: _plain(v) for k, v in f.attrs.items()}, history
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def read_frames(path) -> list[Frame]:
     """The frames of a result (/frames/<i>, in order); empty when it has none."""
     with h5py.File(path, "r") as f:

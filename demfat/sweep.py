@@ -189,7 +189,8 @@ def load_sweep(path, out_dir) -> Sweep:
         label = ", ".join(f"{k} = {v!r}" for k, v in values.items())
         where = f"{source} run {i} ({label})"
         digest = case_digest(parse_case(tomli_w.dumps(case_data), where))
-        out = Path(out_dir) / "runs" / f"{base.case.name}-{digest[:12]}.h5"
+        # Absolute: the workers of an external cluster need not share this working folder.
+        out = Path(out_dir).resolve() / "runs" / f"{base.case.name}-{digest[:12]}.h5"
         case_data["output"]["path"] = str(out)
         runs.append(Run(i, values, tomli_w.dumps(case_data), digest, out))
     if len({r.digest for r in runs}) != len(runs):

@@ -23,7 +23,7 @@ import numpy as np
 
 from demfat.case import SECTIONS
 from demfat.errors import InputError
-from demfat.results import open_result
+from demfat.results import read_outline
 from demfat.sweep import Sweep
 
 MANIFEST = "sweep.json"
@@ -83,13 +83,14 @@ def _write_manifest(sweep: Sweep, out_dir: Path, failed: dict):
     os.replace(tmp, out_dir / MANIFEST)
 
 
-def _state(run, failed):
+def _outline(run):
+    return read_outline(run.path) if run.path.exists() else None
+
+
+def _state(outline, run, failed):
     """'complete', 'failed' or 'todo' from the run's result file and the recorded failures."""
-    if run.path.exists():
-        try:
-            status = open_result(run.path, require_complete=False).attrs.get("status")
-        except InputError:
-            return "todo"
+    if outline is not None:
+        status = outline[0].get("status")
         return status if status in ("complete", "failed") else "todo"
     return "failed" if run.digest in failed else "todo"
 
@@ -118,10 +119,17 @@ def _client(scheduler, workers):
                          ) from None
     if scheduler:
         try:
-            return Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s"), None
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s")
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--scheduler {scheduler}: no dask scheduler answered ({exc}); "
                              "nothing written") from None
+        try:
+            client.wait_for_workers(1, timeout=CONNECT_TIMEOUT)
+        except TimeoutError:
+            client.close()
+            raise InputError(f"--scheduler {scheduler}: no worker has joined this scheduler "
+                             "(start one with `dask worker`); nothing written") from None
+        return client, None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                            processes=True, dashboard_address=None,
                            silence_logs=logging.CRITICAL)
@@ -136,8 +144,9 @@ def run_sweep(sweep: Sweep, out_dir, scheduler=None, retry_failed=False, workers
     out_dir = Path(out_dir)
     failed = _manifest(sweep, out_dir)
     todo = []
+    outlines = {run.digest: _outline(run) for run in sweep.runs}
     for run in sweep.runs:
-        state = _state(run, failed)
+        state = _state(outlines[run.digest], run, failed)
         if state == "todo" or (state == "failed" and retry_failed):
             todo.append(run)
         elif on_run is not None:
@@ -155,7 +164,8 @@ def run_sweep(sweep: Sweep, out_dir, scheduler=None, retry_failed=False, workers
                 cluster.close()
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_manifest(sweep, out_dir, failed)
-    rows = summary_rows(sweep, failed)
+    outlines.update({run.digest: _outline(run) for run in todo})
+    rows = summary_rows(sweep, outlines, failed)
     write_summary(out_dir, sweep, rows)
     return SweepOutcome(rows, len(todo), len(sweep.runs) - len(todo), n_failed,
                         time.perf_counter() - start)
@@ -193,26 +203,22 @@ def n_at(history, a_rel):
     return float(np.interp(a_rel, a, n))
 
 
-def summary_rows(sweep: Sweep, failed: dict) -> list:
-    """Inputs -> N at the chosen a_rel, final N, a and a_rel, status, stop reason, wall time."""
+def summary_rows(sweep: Sweep, outlines: dict, failed: dict) -> list:
+    """Inputs -> N at the chosen a_rel, final N, a and a_rel, status, stop reason, wall time;
+    ``outlines``: digest -> ``read_outline`` of the run's result."""
     rows = []
     for run in sweep.runs:
         row = dict(run=run.index, digest=run.digest[:12], **run.values)
-        result = None
-        if run.path.exists():
-            try:
-                result = open_result(run.path, require_complete=False)
-            except InputError:
-                result = None
-        h = result.history if result is not None else {"a_rel": [], "N": [], "a": []}
+        outline = outlines.get(run.digest)
+        h = outline[1] if outline is not None else {"a_rel": [], "N": [], "a": []}
         for x in sweep.a_rel:
             row[f"N_at_{x:g}"] = n_at(h, x)
         last = len(h["N"]) > 0
         row.update(final_N=float(h["N"][-1]) if last else math.nan,
                    final_a=float(h["a"][-1]) if last else math.nan,
                    final_a_rel=float(h["a_rel"][-1]) if last else math.nan)
-        if result is not None:
-            a = result.attrs
+        if outline is not None:
+            a = outline[0]
             row.update(status=a.get("status"), stop_reason=a.get("stop_reason", ""),
                        wall_time=float(a.get("wall_time", math.nan)))
         else:

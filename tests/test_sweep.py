@@ -152,6 +152,15 @@ def test_rerun_skips(embedded):
     assert _table(out) == before
 
 
+def test_plot_sweep(embedded, tmp_path):
+    """`demfat plot sweep DIR` draws the ensemble's a(N) and its life against paris.C."""
+    from demfat.sweep_plot import sweep_figures
+
+    written = sweep_figures(embedded[1], tmp_path)
+    assert [p.name for p in written] == ["smoke_sweep_crack.png", "smoke_sweep_life.png"]
+    assert all(p.stat().st_size > 10_000 for p in written)
+
+
 def test_other_base_case_refused(embedded, tmp_path):
     """A sweep folder holding the runs of another base case is refused, with nothing
     written."""
@@ -190,7 +199,8 @@ def test_external_cluster_and_killed_worker(tmp_path):
     """A scheduler and two workers started as separate processes on 127.0.0.1: the table's N
     columns equal the embedded cluster's bit for bit; one worker killed mid-sweep: the sweep
     completes and no result is damaged; the rerun skips every run within 3 s; --retry-failed
-    runs the failed ones (here the explicit solver allowed one sweep) again."""
+    runs the failed ones (here the explicit solver allowed one sweep) again. Before the
+    workers join, a sweep is refused with one line."""
     base = tmp_path / "base.toml"
     base.write_text((CASES / "plate_d2.toml").read_text() + "\nmax_sweeps = 1\n")
     sweep = _sweep_file(tmp_path, 'paris.C = {start = 1e-12, stop = 2e-12, num = 6}\n'
@@ -206,6 +216,9 @@ def test_external_cluster_and_killed_worker(tmp_path):
     try:
         _wait_for(info.exists, 60, "the scheduler")
         address = json.loads(info.read_text())["address"]
+        one_line_error(run_cli("sweep", sweep, "-o", tmp_path / "none", "--scheduler", address),
+                       "no worker has joined this scheduler")
+        assert not (tmp_path / "none").exists()
         logs = [tmp_path / f"worker{k}.log" for k in range(2)]
         procs += [_start([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
                           "--no-dashboard"], log) for log in logs]
