@@ -22,6 +22,7 @@ from demfat import __version__
 from demfat.errors import InputError
 from demfat.fatigue import HISTORY
 from demfat.files import result_lock, temporary
+from demfat.frames import FIELDS, Frame
 
 FORMAT = "demfat-result"
 #: 2: every dataset chunked with a Fletcher-32 checksum, the TOML texts as UTF-8 byte arrays;
@@ -164,6 +165,19 @@ class ResultWriter:
             start = ds.shape[0]
             ds.resize(start + n, axis=0)
             ds[start:] = values
+        self.file.flush()
+
+    def add_frame(self, frame: Frame) -> None:
+        """Store a frame as /frames/<i> (attributes N, a, broken; datasets chunked and
+        gzip-compressed) and flush."""
+        frames = self.file.require_group("frames")
+        frames.attrs["description"] = "the field at the start, every K broken bonds, the end"
+        g = frames.create_group(str(len(frames)))
+        g.attrs.update(N=frame.n_cycles, a=frame.a, broken=frame.broken)
+        for name, (attr, units, description) in FIELDS.items():
+            ds = g.create_dataset(name, data=getattr(frame, attr), chunks=True,
+                                  compression="gzip", shuffle=True, fletcher32=True)
+            ds.attrs.update(units=units, description=description)
         self.file.flush()
 
     def finish(self, status, stop_reason, damage=None, crack_paths=(), contact_steps=(),
@@ -344,6 +358,33 @@ def write_group(path, group: str, datasets: dict, attrs=None, expect=()) -> tupl
                              "unchanged") from None
         finally:
             tmp.unlink(missing_ok=True)
+
+
+def read_outline(path):
+    """(root attributes, /history N, a and a_rel) of a result, or None when ``path`` is not a
+    readable demfat result: the quick look of a sweep at many results."""
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT:
+                return None
+            history = {k: f["history"][k][()] for k in ("N", "a", "a_rel")}
+            return {k: _plain(v) for k, v in f.attrs.items()}, history
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def read_frames(path) -> list[Frame]:
+    """The frames of a result (/frames/<i>, in order); empty when it has none."""
+    with h5py.File(path, "r") as f:
+        group = f.get("frames")
+        if group is None:
+            return []
+        out = []
+        for key in sorted(group, key=int):
+            g = group[key]
+            out.append(Frame(float(g.attrs["N"]), float(g.attrs["a"]), int(g.attrs["broken"]),
+                             **{attr: g[name][()] for name, (attr, _, _) in FIELDS.items()}))
+        return out
 
 
 def read_history(path) -> dict:

@@ -11,6 +11,7 @@ from demfat.case import Case, CaseError
 from demfat.damage import paris_rate
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.files import result_lock, temporary
+from demfat.frames import FrameRecorder
 from demfat.results import ResultWriter, check_output
 from demfat.solvers import make_solver
 from demfat.errors import InputError, SolverFailure
@@ -240,9 +241,16 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
         return _ended_early(case, path, "interrupted", "interrupted by the user during the "
                             "set-up", time.perf_counter() - start)
     try:
+        frames = None
+        if case.output.frames:
+            frames = FrameRecorder(specimen, case.output.frames, writer.add_frame)
+            frames.start(solver, case.fatigue.N0)
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress,
-                              should_stop=should_stop)
+                              should_stop=should_stop, on_tip_move=frames)
+        if frames is not None and outcome.status == "complete":
+            frames.finish(solver, outcome.n_cycles, outcome.a_rel * specimen.ref_length,
+                          sum(len(p) for p in outcome.crack_paths))
     except BaseException:
         writer.discard()
         raise
