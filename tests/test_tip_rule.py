@@ -1,0 +1,67 @@
+"""The next crack tip (Sec. 3.2, "Crack tips identification"): the intact contact of largest
+tensile normal force within four diameters of the broken one, against a brute-force search of
+a separate solve."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.solvers.implicit import ImplicitSolver
+
+D = 4e-3
+
+
+@pytest.fixture(scope="module")
+def weakened(tmp_path_factory):
+    """The d = 4 mm plate with the two contacts ahead of each tip at D = 0.9: the stress
+    concentration, and the next tip, lie 3 d ahead, where only a 4 d search reaches."""
+    from demfat.specimen import plate
+
+    sp = plate(0.1, 0.16, 1.0, D, 0.012, 1e6, 1e10, 1e10)
+    lines = sp.crack_lines
+    n0 = int(np.flatnonzero(lines[0] == sp.tips[0])[0])
+    damage0 = sp.damage0.copy()
+    damage0[lines[:, n0 + 1:n0 + 3]] = 0.9
+    return dataclasses.replace(sp, damage0=damage0)
+
+
+def _brute_force_next_tips(sp):
+    """For each tip: every contact of a fresh solve with both tip contacts broken, the intact
+    ones within 4 d of the tip's contact point, the one of largest k_n delta_n."""
+    damage = sp.damage0.copy()
+    damage[sp.tips] = 1.0
+    solver = ImplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
+                            damage)
+    dn, _ = solver.contact_displacements(np.arange(sp.packing.n_contacts))
+    force = sp.kn * dn
+    points = sp.packing.contact_points
+    picks, distances = [], []
+    for tip in sp.tips:
+        distance = np.linalg.norm(points - points[tip], axis=1)
+        cand = np.flatnonzero((damage == 0.0) & (distance <= 4 * D * (1 + 1e-9)))
+        best = cand[np.argmax(force[cand])]
+        # The pick must be unambiguous: the runner-up carries at least 10 % less force.
+        runner_up = np.sort(force[cand])[-2]
+        assert runner_up < 0.9 * force[best]
+        picks.append(int(best))
+        distances.append(distance[best] / D)
+    return picks, distances
+
+
+def test_next_tip_is_the_largest_tension_within_four_diameters(weakened):
+    """The loop moves each tip to the brute-force pick, 3 d ahead of the broken contact:
+    guards the search radius (a 2 d search misses it) and the largest-force rule (the
+    nearest intact contact is another one)."""
+    sp = weakened
+    picks, distances = _brute_force_next_tips(sp)
+    assert np.allclose(distances, 3.0), distances  # on the crack line, past the weak contacts
+    rows = []
+    a_stop = (0.012 + D + 1e-4) / 0.05  # stop on the first step of the next contact
+    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.2, a_rel_max=a_stop)
+    out = run_fatigue(sp, ImplicitSolver.for_specimen(sp), settings, sp.intact_delta_bar(),
+                      on_records=rows.append)
+    assert out.crack_paths == [[int(t)] for t in sp.tips]
+    new_tips = np.concatenate([r["tip_contact"] for r in rows])[-1]
+    assert list(new_tips) == picks
