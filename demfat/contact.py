@@ -123,6 +123,6 @@ def tip_state(dn, ds, kn0, ks0, damage):
     (k_n0 delta_n, k_s0 delta_s): the same angle as Eq. 4 for D < 1, where (1 - D) cancels, and
     still defined for a broken contact (D = 1, F = 0), whose delta is then its opening.
     """
-    fn0, fs0 = contact_forces(dn, ds, kn0, ks0, np.zeros_like(damage))
+    fn0, fs0 = contact_forces(dn, ds, kn0, ks0, 0.0)
     force0, theta, delta = resultant(fn0, fs0, dn, ds)
     return (1.0 - damage) * force0, delta, resultant_stiffness(kn0, ks0, theta)

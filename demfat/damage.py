@@ -171,5 +171,8 @@ def consistent_increment(a_c, damage, p, g, diameter, modulus, c, m, k_ref, dd_m
 
 def first_extension(damage1, p, diameter):
     """Sec. 3.2 initialisation: a_c1 = d D_1 / (1 + p (1 - D_1)) from Eq. 12, m."""
-    return diameter * crack_from_damage(np.asarray(damage1, float), np.asarray(p, float))
+    # numpy, not the kernel: called from Python once per contact, where compiling an array
+    # version of Eq. 12 would cost more than it saves.
+    return diameter * crack_from_damage.py_func(np.asarray(damage1, float),
+                                                np.asarray(p, float))
 

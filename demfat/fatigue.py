@@ -256,7 +256,9 @@ class _Loop:
         tips' damage ``damage`` (default: the loop's current D)."""
         t = self.tips
         dn, ds = self.solver.contact_displacements(t)
-        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t],
+        # Contiguous, so that the kernel is compiled for one layout only (first run).
+        return tip_state(np.ascontiguousarray(dn), np.ascontiguousarray(ds), self.sp.kn[t],
+                         self.sp.ks[t],
                          self.D if damage is None else damage)
 
     def record(self, history, dn_step):

@@ -37,7 +37,12 @@ def paper_steps(state, counters, tips, ga, ya, gza, gxb, d_base, kn, ks, a0, bro
                    params[6], params[7], params[8], params[9], params[10], params[11],
                    params[12])
     k = len(tips)
-    ids = np.arange(k)
+    # Element loops here, no slice assignments: those compile numba's shape-error
+    # messages, a third of this kernel's first-run compile time.
+    ids = np.empty(k, np.int64)
+    dn_tips, ds_tips = np.empty(k), np.empty(k)
+    for t in range(k):
+        ids[t] = t
     i = row0
     while i < n_rows:
         stale = state[8] != 0.0
@@ -46,7 +51,8 @@ def paper_steps(state, counters, tips, ga, ya, gza, gxb, d_base, kn, ks, a0, bro
                                            state[10], w, d, modulus, c, m, k_ref, dd_max,
                                            n_max - counters[0], rtol)
         if not dn >= 0.0:
-            state[9, :], state[10, :] = p, g
+            for t in range(k):
+                state[9, t], state[10, t] = p[t], g[t]
             return UNSTABLE, i - row0
         ends = 1.0 - d_new <= break_tol
         any_end = False
@@ -57,14 +63,17 @@ def paper_steps(state, counters, tips, ga, ya, gza, gxb, d_base, kn, ks, a0, bro
         wz, z, det = active_update(ga, ya, ids, d_new, d_base, kn, ks)
         if not det > det_min:
             return SINGULAR, i - row0
-        force, delta, k0 = tip_state(z[0::2], z[1::2], kn, ks, d_new)
-        state[0, :], state[1, :] = state[2], state[3]
-        state[2, :], state[3, :], state[4, :] = delta, force, k0
-        state[5, :] = da_c
-        state[6, :] += da_c
-        state[7, :] = d_new
-        state[8, :] = 0.0
-        state[9, :], state[10, :] = p, g
+        for t in range(k):  # contiguous copies: tip_state then has the Python callers' types
+            dn_tips[t], ds_tips[t] = z[2 * t], z[2 * t + 1]
+        force, delta, k0 = tip_state(dn_tips, ds_tips, kn, ks, d_new)
+        for t in range(k):
+            state[0, t], state[1, t] = state[2, t], state[3, t]
+            state[2, t], state[3, t], state[4, t] = delta[t], force[t], k0[t]
+            state[5, t] = da_c[t]
+            state[6, t] += da_c[t]
+            state[7, t] = d_new[t]
+            state[8, t] = 0.0
+            state[9, t], state[10, t] = p[t], g[t]
         counters[0] += dn
         counters[1] += 1
         for t in range(k):

@@ -149,8 +149,12 @@ def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, fl
     """The fused pass (every contact on the previous step's state) against the two-pass
     reference, to round-off, also with contacts stored from the higher index. Local damping
     only for a few sweeps: sign(v) at v = 0 turns a rounding difference in a particle just
-    reached by the wave into a different force."""
+    reached by the wave into a different force. Two threads for 40 viscous sweeps, enough
+    for the waves from both loaded edges to cross the 40 rows: every sweep is a parallel
+    region, which costs a scheduler slice when the other core is busy."""
     sp = _flipped(plate_d4) if flip else plate_d4
+    if threads > 1:
+        sweeps = min(sweeps, 40)
     solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads, tolerance=0.0,
                                          max_sweeps=sweeps, min_block_contacts=0)
     with pytest.raises(NotConverged):
@@ -161,9 +165,30 @@ def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, fl
 
 
 @pytest.mark.parametrize("damping", ["local", "viscous"])
+def test_two_threads_sweep_bit_for_bit(plate_d4, damping):
+    """The race-free two-block kernel sums every particle's forces in the one-block order:
+    after the same 30 sweeps the two-thread state equals the one-thread state bit for bit
+    (the fast form of the next test: equal sweeps imply equal equilibria)."""
+    sp = plate_d4
+    states = []
+    for threads in (1, 2):
+        solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads,
+                                             tolerance=0.0, max_sweeps=30,
+                                             min_block_contacts=0)
+        assert solver._threads == threads
+        with pytest.raises(NotConverged):
+            solver.delta_bar()
+        states.append(solver._u)
+    assert np.abs(states[0]).max() > 0
+    np.testing.assert_array_equal(states[1], states[0])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damping", ["local", "viscous"])
 def test_two_threads_give_the_same_equilibrium(plate_d4, damping):
     """The race-free two-block kernel sums every particle's forces in the one-block order:
-    the same sweeps and delta_bar to round-off (in fact bit for bit)."""
+    the same sweeps and delta_bar to round-off (in fact bit for bit). Slow: thousands of
+    parallel regions, each a scheduler slice on a busy machine (17 s idle, minutes loaded)."""
     sp = plate_d4
     one = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7)
     two = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7, threads=2,
