@@ -28,10 +28,16 @@ def test_eq14_is_the_derivative_of_eq13(p):
 
 
 def test_paris_rate_eq16():
-    """da/dN = C (G E)^(M/2) with K_ref = 1, and (sqrt(GE)/K_ref)^M otherwise."""
-    assert paris_rate(20.0, 1e10, 1e-12, 1.25, 1.0) == pytest.approx(1e-12 * (2e11) ** 0.625)
-    assert paris_rate(20.0, 1e10, 1e-5, 9.27, 1e6) == pytest.approx(
-        1e-5 * (np.sqrt(2e11) / 1e6) ** 9.27)
+    """Eq. 16 against numbers known without the formula: C is the rate at sqrt(G E) = K_ref
+    for any M (G = K_ref^2 / E, Eq. 15-16 with Delta G = Delta K^2 / E); at M = 2 the rate is
+    C G E / K_ref^2; four times G is 2^M times the rate. Guards C, the exponent M/2 and E."""
+    e, k_ref = 27.12e9, 1e6
+    g_ref = k_ref**2 / e  # 36.87 J/m^2: K = 1 MPa m^0.5
+    for m in (1.25, 2.0, 9.27):
+        assert paris_rate(g_ref, e, 1e-5, m, k_ref) == pytest.approx(1e-5, rel=1e-12)
+        assert paris_rate(4 * g_ref, e, 1e-5, m, k_ref) == pytest.approx(1e-5 * 2.0**m,
+                                                                          rel=1e-12)
+    assert paris_rate(20.0, 1e10, 1e-12, 2.0, 1.0) == pytest.approx(0.2, rel=1e-12)
 
 
 def test_paper_rates_by_hand():
