@@ -68,6 +68,10 @@ MUTATIONS = (
         ("demfat/fatigue.py", "g_new = 0.5 * np.abs(", "g_new = 2.0 * 0.5 * np.abs(", 1),
         ("demfat/fatigue.py", "self.g_init[new] = 0.5 * np.abs(",
          "self.g_init[new] = 2.0 * 0.5 * np.abs(", 1))),
+    Mutation("c3", "G 5 % high in the consistent scheme only (its own U_c / (w da_c))", (
+        ("demfat/fatigue.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
+        ("demfat/fatigue.py", "self.g_init[new] = 0.5 * np.abs(",
+         "self.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
     Mutation("d1", "tip search radius 2 d instead of 4 d (Sec. 3.2)", (
         ("demfat/fatigue.py", "SEARCH_RADIUS = 4.0", "SEARCH_RADIUS = 2.0", 1),)),
     Mutation("d2", "next tip: the nearest intact contact instead of the largest tensile force", (
