@@ -6,7 +6,7 @@ import pytest
 
 from conftest import CASES, history, rel, run_cli
 from demfat.case import load_case, parse_case
-from demfat.damage import damage_from_crack
+from demfat.damage import crack_from_damage, damage_from_crack
 from demfat.fatigue import run_fatigue
 from demfat.simulation import build_specimen, fatigue_settings, intact_delta_bar
 from demfat.solvers.implicit import ImplicitSolver
@@ -46,9 +46,13 @@ def test_paper_beam_tip_starts_at_d_040():
     assert out.initial_tip["D"] == pytest.approx(damage_from_crack(0.15, 2.85), rel=1e-12)
     assert out.initial_tip["p_source"] == "given"
     assert rows[0]["N"][0] == 10.0 and rows[0]["a_rel"][0] == pytest.approx(32.3 / 152, abs=1e-4)
-    # The model's own p is close to the paper's 2.85, so Eq. 12 keeps a_c near a_c0.
-    assert abs(out.initial_tip["p_model"] - 2.85) < 0.05
-    assert abs(out.initial_tip["a_c"] - 3e-4) < 2e-6
+    # The model's own p against the paper's "average value of p = 2.85" (Sec. 4.2): measured
+    # 2.8585, bound 3x the deviation.
+    tip = out.initial_tip
+    assert abs(tip["p_model"] - 2.85) < 0.025, tip["p_model"]
+    # a_c is Eq. 12 of that damage with the model's own p (the tip sits on its own Eq. 13).
+    assert tip["a_c"] == pytest.approx(0.002 * crack_from_damage(tip["D"], tip["p_model"]),
+                                       rel=1e-12)
 
 
 def test_measured_p_starts_the_tip_at_a_c0():
@@ -108,13 +112,13 @@ def test_beam_statics_and_checkerboard_mode():
 
 def test_explicit_solver_agrees_on_a_small_beam():
     """The explicit solver honours supports that carry reactions: the intact load-point
-    deflection of a 12 x 32 beam agrees with the implicit solve to 1e-6."""
+    deflection of a 12 x 32 beam agrees with the implicit solve to 2e-8 (measured 7.0e-9)."""
     from demfat.solvers.explicit import ExplicitSolver
 
     sp = beam(**dict(COARSE, diameter=0.0127, platen_width=0.0254))
     implicit = ImplicitSolver.for_specimen(sp).delta_bar()
     explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-9).delta_bar()
-    assert rel(explicit, implicit) < 1e-6
+    assert rel(explicit, implicit) < 2e-8
 
 
 def test_paper_beam_effective_dimensions():
@@ -126,11 +130,11 @@ def test_paper_beam_effective_dimensions():
     assert (sp.n_rows, sp.n_cols) == (76, 204)
 
 
-@pytest.mark.parametrize("diameter, bounds", [(0.004, (0.985, 1.035)), (0.002, (0.97, 1.005))])
-def test_lattice_g_against_the_senb_formula(diameter, bounds):
+@pytest.mark.parametrize("diameter", [0.004, 0.002])
+def test_lattice_g_against_the_senb_formula(diameter):
     """Acceptance 2: the compliance-jump G of the beam is within 5 % of K^2/E (Guinea et al.)
     at a + d/2 for 0.2 <= a/H <= 0.6. Measured: 0.987-1.030 at d = 4 mm, 0.971-1.003 at
-    d = 2 mm (the bounds hold these to about 0.5 %)."""
+    d = 2 mm, a lattice error of first order in d (the slow test below)."""
     from demfat.compliance import break_sequence
     from demfat.theory import beam_k
 
@@ -143,7 +147,7 @@ def test_lattice_g_against_the_senb_formula(diameter, bounds):
     x = cc.a_mid / h
     ratio = (cc.g / (beam_k(cc.a_mid, h, s, W, F) ** 2 / E))[(x >= 0.2) & (x <= 0.6)]
     assert len(ratio) >= 0.35 * h / diameter
-    assert bounds[0] <= ratio.min() and ratio.max() <= bounds[1], (ratio.min(), ratio.max())
+    assert np.abs(ratio - 1).max() <= 0.05, (ratio.min(), ratio.max())
 
 
 def _g_ratio(diameter, span, length, platen=0.004):
@@ -163,14 +167,15 @@ def _g_ratio(diameter, span, length, platen=0.004):
 def test_lattice_g_converges_at_first_order_in_d():
     """The README's table: G lattice / G formula at a/H = 0.22 ... 0.6 for d = 4, 2, 1 mm
     (platen 4 mm), S/H = 2.5 and 4. Each halving of d moves the ratio by about half the
-    previous change; at S/H = 2.5 the limit lies 2-5 % below the formula, at S/H = 4 (where
-    the formula is ASTM E399's) 1-2 %. About 60 s."""
-    for span, length, lo, hi in ((0.381, 0.4064, 0.95, 0.985), (0.6096, 0.66, 0.975, 0.995)):
+    previous change (first order: 0.5); the extrapolated limit d -> 0 lies within the
+    acceptance's 5 % of the formula (measured: 2-5 % below it at S/H = 2.5, 1-2 % at S/H = 4,
+    where the formula is ASTM E399's). About 60 s."""
+    for span, length in ((0.381, 0.4064), (0.6096, 0.66)):
         r4, r2, r1 = (_g_ratio(d, span, length) for d in (0.004, 0.002, 0.001))
         step = (r2 - r1) / (r4 - r2)
         assert np.all((step > 0.4) & (step < 0.6)), step
         limit = r1 - (r2 - r1)
-        assert np.all((limit > lo) & (limit < hi)), limit
+        assert np.all(np.abs(limit - 1) <= 0.05), limit
 
 
 @pytest.fixture(scope="module")
@@ -197,9 +202,10 @@ def test_paper_beam_run_grows_monotonically(reproduced):
 
 
 def test_paper_beam_n_against_compliance_and_theory(reproduced):
-    """Acceptance 3: N within 3 % of the compliance prediction at a/H = 0.3, 0.4, 0.5 with the
-    default step control (measured: 0.00 %); against the formula theory N is about 14 % higher,
-    which is (G_lattice/G_formula)^(-M/2) of the first contacts, where the cycles are spent."""
+    """Acceptance 3: N within 6e-5 of the compliance prediction at a/H = 0.3, 0.4, 0.5 with
+    the default step control (measured -1.95e-5; the acceptance asked for 3 %); against the
+    formula theory N is about 14 % higher, which is (G_lattice/G_formula)^(-M/2) of the first
+    contacts, where the cycles are spent (measured to 0.19 %, bound 0.6 %)."""
     import h5py
 
     with h5py.File(reproduced / "beam_bazant_xu.h5") as f:
@@ -213,8 +219,8 @@ def test_paper_beam_n_against_compliance_and_theory(reproduced):
         n_dem = np.interp(a_rel, h["a_rel"], h["N"])
         n_cc = np.interp(a_rel * depth, cc["a"], cc["N"])
         n_th = np.interp(a_rel, th["a_rel"], th["N"])
-        assert abs(n_dem / n_cc - 1) < 0.03, (a_rel, n_dem, n_cc)
-        assert abs((n_cc / n_th) / predicted - 1) < 0.01, (a_rel, n_cc / n_th, predicted)
+        assert abs(n_dem / n_cc - 1) < 6e-5, (a_rel, n_dem, n_cc)
+        assert abs((n_cc / n_th) / predicted - 1) < 0.006, (a_rel, n_cc / n_th, predicted)
     report = (reproduced / "REPORT.md").read_text()
     assert "## Energy release rate: lattice against the formula" in report
     assert len(list((reproduced / "figures").glob("*.png"))) == 4
@@ -251,21 +257,27 @@ def test_run_summary_reports_dimensions_and_initial_p(tmp_path):
 
 
 def test_paper_scheme_starts_the_partial_tip_too(tmp_path):
-    """The paper's scheme (Eq. 14 increments, fixed dD = 1e-3) starts from the same partial
-    tip; with M = 9.27 its first-order error puts N about 3 % below the compliance
-    prediction (measured -2.8 % at d = 2 mm, -3.0 % at d = 4 mm), against 0.00 % for the
-    default."""
+    """The paper's scheme (Eq. 14 increments, fixed dD) starts from the same partial tip and
+    converges to the compliance prediction at first order in dD (DESIGN 2.7): N below it
+    (the increment over-predicts dD, the crack runs fast), the gap halving with dD. Measured
+    at d = 4 mm, a/H = 0.3-0.5: -5.7 to -5.8 % at dD = 2e-3, -2.9 to -3.0 % at 1e-3, -1.5 % at
+    5e-4 (ratios 1.95-1.97)."""
     from demfat.compare import compare_compliance
     from demfat.results import open_result
 
-    case = tmp_path / "beam_paper.toml"
-    case.write_text(_coarse_case_text(scheme='"paper"', step_control='"fixed"', dD_max=1e-3,
-                                      a_rel_max=0.5))
-    proc = run_cli("run", case, "-o", tmp_path / "paper.h5", "--quiet")
-    assert proc.returncode == 0, proc.stderr
-    _, dem, _ = compare_compliance(open_result(tmp_path / "paper.h5"), write=False)
-    for row in dem.rows:
-        assert -0.04 < row.dn_rel < -0.015, (row.a_rel, row.dn_rel)
+    gaps = []
+    for cap in (2e-3, 1e-3):
+        case = tmp_path / f"beam_paper_{cap}.toml"
+        case.write_text(_coarse_case_text(scheme='"paper"', step_control='"fixed"',
+                                          dD_max=cap, a_rel_max=0.5))
+        out = tmp_path / f"paper_{cap}.h5"
+        proc = run_cli("run", case, "-o", out, "--quiet")
+        assert proc.returncode == 0, proc.stderr
+        _, dem, _ = compare_compliance(open_result(out), write=False)
+        gaps.append(np.array([row.dn_rel for row in dem.rows]))
+    assert np.all(gaps[1] < 0), gaps
+    order = np.log2(gaps[0] / gaps[1])  # first order: 1
+    assert np.all(np.abs(order - 1) < 0.1), order
 
 
 @pytest.mark.slow

@@ -59,21 +59,26 @@ def test_tolerance_exit_codes(runs):
 
 
 def test_compliance_g_agrees_with_the_loop(runs):
-    """d = 2 mm: the loop's G of each contact within 2 % of the compliance G; the gap to the
-    theory splits into integration (DEM - compliance) and discretisation parts that add up."""
+    """d = 2 mm: the loop's G of each contact within 1.5 % of the compliance G (measured
+    0.55 %); the DEM - compliance gap is the paper scheme's integration error (measured
+    -0.63 to -0.84 %, bound 1 %); the compliance - theory gap lies where the lattice's G
+    ratio puts it: N of the Paris law over G_lattice against N over K^2/E is a weighted mean
+    of (G_lattice / G_formula)^(-M/2) over the contacts crossed (mean value theorem)."""
     proc = run_cli("compare", "compliance", runs["plate_d2"], "--json")
     assert proc.returncode == 0, proc.stderr
     (data,) = json.loads(proc.stdout)
-    g, g_loop = np.array(data["contacts"]["G"]), np.array(data["contacts"]["G_loop"])
-    assert len(g) == 14 and np.all(np.abs(g_loop / g - 1) < 0.02)
-    theory = json.loads(run_cli("compare", "theory", runs["plate_d2"], "--json").stdout)[0]
+    contacts = {k: np.array(v) for k, v in data["contacts"].items()}
+    g, g_loop = contacts["G"], contacts["G_loop"]
+    assert len(g) == 14 and np.all(np.abs(g_loop / g - 1) < 0.015)
+    m, b = 1.25, 0.05
     for x in (0.5, 0.8):
         dem = next(r for r in data["dem_vs_compliance"]["rows"] if r["a_rel"] == x)
         disc = next(r for r in data["compliance_vs_theory"]["rows"] if r["a_rel"] == x)
-        total = next(r for r in theory["rows"] if r["a_rel"] == x)
-        assert (1 + dem["dN_rel"]) * (1 + disc["dN_rel"]) - 1 == pytest.approx(
-            total["dN_rel"], abs=1e-9)
         assert abs(dem["dN_rel"]) < 0.01  # the integration error of dD_max = 1e-3
+        crossed = contacts["a_mid"] < x * b
+        ratio = (g / contacts["G_formula"])[crossed] ** (-m / 2)
+        assert ratio.min() <= 1 + disc["dN_rel"] <= ratio.max(), (
+            x, disc["dN_rel"], ratio.min(), ratio.max())
     with h5py.File(runs["plate_d2"]) as f:
         assert f["compliance/G"].attrs["units"] == "J/m^2"
 

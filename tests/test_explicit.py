@@ -23,22 +23,25 @@ def plate_d4():
 
 def test_intact_plate(plate_d4):
     """Density scaling, local damping 0.7, unbalanced-force ratio 1e-6: the intact delta_bar
-    within 1e-4 of (n_rows - 1) d sigma / E, in a few thousand sweeps from rest."""
+    within 6e-7 of (n_rows - 1) d sigma / E (measured 1.8e-7), in a few thousand sweeps from
+    rest."""
     sp = plate_d4
     solver = ExplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
                             np.zeros(sp.packing.n_contacts), sp.thickness, tolerance=1e-6)
     expected = (sp.n_rows - 1) * 4e-3 * PLATE["sigma"] / E
-    assert rel(solver.delta_bar(), expected) < 1e-4
+    assert rel(solver.delta_bar(), expected) < 6e-7
     assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 20_000
 
 
 @pytest.mark.parametrize("damping", ["local", "viscous"])
 def test_cracked_plate_matches_implicit(plate_d4, damping):
-    """With the initial cracks: delta_bar and the tip contacts' normal forces within 1e-4."""
+    """With the initial cracks: delta_bar within 6e-6 (measured 2.0e-6 local, 3.9e-8
+    viscous) and the tip contacts' normal displacements within 1e-4 (measured 2.7e-5,
+    2.8e-5) of the implicit solve."""
     sp = plate_d4
     implicit = ImplicitSolver.for_specimen(sp)
     explicit = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-6)
-    assert rel(explicit.delta_bar(), implicit.delta_bar()) < 1e-4
+    assert rel(explicit.delta_bar(), implicit.delta_bar()) < 6e-6
     dn_e, _ = explicit.contact_displacements(sp.tips)
     dn_i, _ = implicit.contact_displacements(sp.tips)
     np.testing.assert_allclose(dn_e, dn_i, rtol=1e-4)

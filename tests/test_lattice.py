@@ -18,7 +18,9 @@ def test_intact_plate_displacement(plate_factory, d):
     n_rows = round(PLATE["height"] / d)
     expected = (n_rows - 1) * d * PLATE["sigma"] / E
     assert rel(solver.delta_bar(), expected) < 1e-9
-    assert rel(sp.intact_delta_bar(), expected) < 1e-12
+    # The specimen's closed form, which the runs use, against the solve (not against the
+    # same formula written again).
+    assert rel(sp.intact_delta_bar(), solver.delta_bar()) < 1e-9
     # The four constraints only remove rigid-body modes: no reaction.
     assert np.abs(solver.reactions()).max() < 1e-9 * PLATE["sigma"] * d
 

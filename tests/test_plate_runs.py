@@ -15,6 +15,13 @@ def _theory(case):
                         0.9 * b, pa.C, pa.M, pa.K_ref)
 
 
+def _initial_ratio(h, th):
+    """delta0/delta at a0 from LEFM: the lattice's intact delta_bar ((n_rows - 1) d sigma / E,
+    tested in test_lattice.py) plus Eq. 20 integrated from a = 0 to a0."""
+    intact = h["lattice_attrs"]["delta_bar_intact"]
+    return intact / (intact + th.delta_bar[0] - th.delta_bar_uncracked)
+
+
 @pytest.fixture(scope="module")
 def plate_d2(tmp_path_factory):
     out = tmp_path_factory.mktemp("d2") / "plate_d2.h5"
@@ -32,9 +39,11 @@ def test_plate_d2_cycles_match_theory(plate_d2):
 
 
 def test_plate_d2_displacement_ratio(plate_d2):
-    """delta0/delta starts within 0.005 of 0.929 and is within 0.015 of theory at a/b = 0.8."""
+    """delta0/delta starts within 0.008 of LEFM (measured 0.9287 against 0.9326: the crack's
+    lattice error, first order in d) and is within 0.015 of theory at a/b = 0.8 (measured
+    -0.011)."""
     h, th = plate_d2
-    assert abs(h["delta_ratio"][0] - 0.929) < 0.005
+    assert abs(h["delta_ratio"][0] - _initial_ratio(h, th)) < 0.008
     ratio = np.interp(0.8, h["a_rel"], h["delta_ratio"])
     assert abs(ratio - th.delta_ratio_at(0.8)) < 0.015
 
@@ -59,18 +68,19 @@ def test_plate_d2_history_is_consistent(plate_d2):
     np.testing.assert_array_equal(cols, np.arange(6, 6 + len(ends)))
 
 
-@pytest.mark.parametrize("name, n_tol, ratio0", [("plate_d4", 0.05, 0.923),
-                                                  ("plate_d1", 0.03, 0.931)])
-def test_other_plates_complete(tmp_path, name, n_tol, ratio0):
-    """d = 4 and 1 mm complete; their N at a/b = 0.5, 0.8 stay near theory (d = 4 mm is the
-    coarsest lattice, its G is 4-9 % high, DESIGN 2.6) and their initial ratios are the
-    model's own (DESIGN 2.3)."""
+@pytest.mark.parametrize("name, n_tol, ratio_tol", [("plate_d4", 0.05, 0.02),
+                                                     ("plate_d1", 0.03, 0.004)])
+def test_other_plates_complete(tmp_path, name, n_tol, ratio_tol):
+    """d = 4 and 1 mm complete; their N at a/b = 0.5, 0.8 stay near theory (measured -4.1,
+    -4.2 % at d = 4 mm, the coarsest lattice, whose G is 4-9 % high, DESIGN 2.6; -0.9, -1.2 %
+    at d = 1 mm) and their initial ratios near LEFM (measured 0.9233 against 0.9318 and
+    0.9314 against 0.9330: the gap halves with d)."""
     out = tmp_path / f"{name}.h5"
     proc = run_cli("run", CASES / f"{name}.toml", "-o", out, "--quiet")
     assert proc.returncode == 0, proc.stderr
     h, th = history(out), _theory(load_case(CASES / f"{name}.toml"))
     assert h["attrs"]["status"] == "complete"
-    assert abs(h["delta_ratio"][0] - ratio0) < 0.001
+    assert abs(h["delta_ratio"][0] - _initial_ratio(h, th)) < ratio_tol
     for a_rel in (0.5, 0.8):
         assert abs(np.interp(a_rel, h["a_rel"], h["N"]) / th.n_at(a_rel) - 1) < n_tol
 

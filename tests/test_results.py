@@ -62,12 +62,20 @@ def test_layout_and_units(smoke):
 
 
 def test_history_content(smoke):
+    """The history against values known without the loop: N = 0 at a0, the intact
+    delta_bar of the smoke plate's closed form (n_rows - 1) d sigma / E, and each tip's crack
+    length a0 + (contacts broken) d + a_c counted from the D = 1 rows."""
     h = history(smoke[0])
-    assert h["N"][0] == 0 and h["a"][0] == pytest.approx(0.004)
+    case = load_case(CASES / "smoke.toml")
+    d, sp = case.packing.diameter, case.specimen
+    assert h["N"][0] == 0 and h["a"][0] == pytest.approx(sp.crack_length, rel=1e-12)
     assert h["a_rel"][-1] >= 0.8 and np.all(np.diff(h["N"]) > 0)
-    assert h["delta_ratio"][0] == pytest.approx(
-        h["lattice_attrs"]["delta_bar_intact"] / h["delta_bar"][0])
-    np.testing.assert_allclose(h["a"], h["tip_a"].mean(axis=1))
+    n_rows = round(sp.height / d)
+    assert h["lattice_attrs"]["delta_bar_intact"] == pytest.approx(
+        (n_rows - 1) * d * case.loading.sigma / case.material.E, rel=1e-12)
+    broken_before = np.cumsum(h["tip_D"] == 1.0, axis=0) - (h["tip_D"] == 1.0)
+    a_tip = sp.crack_length + broken_before * d + np.where(h["tip_D"] == 1.0, d, h["tip_a_c"])
+    np.testing.assert_allclose(h["tip_a"], a_tip, rtol=1e-12)
 
 
 def test_force_replaces_the_old_result(tmp_path):

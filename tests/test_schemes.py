@@ -36,19 +36,17 @@ def _run(tmp_path, case):
 
 
 def test_consistent_matches_compliance_in_few_steps(tmp_path):
-    """Default scheme (consistent, adaptive): N at a/b = 0.5, 0.8 within 1 % of the model's
-    own LEFM with at most 10 steps per contact."""
+    """Default scheme (consistent, adaptive): N at a/b = 0.3 ... 0.8 within 1e-4 of the
+    model's own LEFM (measured at most 3.4e-5) with at most 10 steps per contact."""
     result = _run(tmp_path, _plate_case(tmp_path, "consistent_d2"))
     assert result.attrs["steps_per_contact"] <= 10
     _, dem, _ = compare_compliance(result, write=False)
-    for row in dem.rows:
-        if row.a_rel in (0.5, 0.8):
-            assert abs(row.dn_rel) < 0.01, row
-    assert max(abs(r.dn_rel) for r in dem.rows) < 1e-3  # in fact exact to 0.1 %
+    assert len(dem.rows) == 6 and max(abs(r.dn_rel) for r in dem.rows) < 1e-4, dem.rows
 
 
 def test_consistent_with_a_steep_paris_law(tmp_path):
-    """M = 9.27 (the beam's exponent): within 2 % of the compliance at <= 20 steps/contact."""
+    """M = 9.27 (the beam's exponent): within 1e-4 of the compliance (measured at most
+    3.1e-5) at <= 20 steps/contact."""
     case = _plate_case(tmp_path, "steep", "")
     text = case.read_text().replace("C = 1e-12", "C = 1e-5").replace(
         "M = 1.25", "M = 9.27\nK_ref = 1e6")
@@ -56,7 +54,7 @@ def test_consistent_with_a_steep_paris_law(tmp_path):
     result = _run(tmp_path, case)
     assert result.attrs["steps_per_contact"] <= 20
     _, dem, _ = compare_compliance(result, write=False)
-    assert dem.rows and max(abs(r.dn_rel) for r in dem.rows) < 0.02
+    assert dem.rows and max(abs(r.dn_rel) for r in dem.rows) < 1e-4, dem.rows
 
 
 def _asymmetric_plate(plate_factory):
