@@ -12,6 +12,7 @@ caught the error. Where a formula exists twice (the compiled paper step in
     python benchmarks/mutations.py --only a c1      # some of them
     python benchmarks/mutations.py --list           # what each one changes
     python benchmarks/mutations.py --none           # the unchanged copy must pass
+    python benchmarks/mutations.py --only a --files tests/test_schemes.py   # other catchers
 
 Each copy compiles its numba kernels afresh (its own cache directory inside the copy), which
 adds about a minute per mutation. Prints one table row per mutation: the error, the test that
@@ -114,8 +115,9 @@ def test_files(copy: Path):
     return [f"tests/{name}" for name in first + [n for n in present if n not in first]]
 
 
-def run_suite(copy: Path, timeout: float):
-    """The fast suite on the copy with -x; returns (first failing test or None, seconds)."""
+def run_suite(copy: Path, timeout: float, files=None):
+    """The fast suite (or ``files`` of it) on the copy with -x; returns (first failing test
+    or None, seconds, the failure's message)."""
     env = dict(os.environ, PYTHONPATH=str(copy), NUMBA_CACHE_DIR=str(copy / ".numba"))
     probe = subprocess.run([sys.executable, "-c", "import demfat; print(demfat.__file__)"],
                            cwd=copy, env=env, capture_output=True, text=True, check=True)
@@ -123,7 +125,7 @@ def run_suite(copy: Path, timeout: float):
         raise SystemExit(f"the copy's demfat is not the one imported: {probe.stdout.strip()}")
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
-                           *test_files(copy)], cwd=copy, env=env, capture_output=True,
+                           *(files or test_files(copy))], cwd=copy, env=env, capture_output=True,
                           text=True, timeout=timeout)
     seconds = time.perf_counter() - start
     failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", proc.stdout, re.MULTILINE)
@@ -142,6 +144,8 @@ def main(argv=None):
     parser.add_argument("--list", action="store_true", help="print the edits and stop")
     parser.add_argument("--none", action="store_true",
                         help="run the unchanged copy (it must pass) instead")
+    parser.add_argument("--files", nargs="+", metavar="TEST_FILE",
+                        help="run only these test files (paths relative to the checkout)")
     parser.add_argument("--timeout", type=float, default=1800.0, help="per suite run, s")
     args = parser.parse_args(argv)
     chosen = [m for m in MUTATIONS if not args.only or m.key in args.only]
@@ -159,7 +163,7 @@ def main(argv=None):
         with tempfile.TemporaryDirectory(prefix=f"demfat-mutation-{m.key}-") as tmp:
             copy = make_copy(Path(tmp))
             apply(copy, m)
-            caught, seconds, reason = run_suite(copy, args.timeout)
+            caught, seconds, reason = run_suite(copy, args.timeout, args.files)
         if caught is None:
             survived += m.key != "none"
         shown = f"`{caught}`" + (f" ({reason})" if reason else "") if caught else (
