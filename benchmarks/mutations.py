@@ -79,8 +79,21 @@ MUTATIONS = (
         ("demfat/fatigue.py", "        best = int(np.argmax(fn))\n",
          "        best = int(np.argmin(np.linalg.norm(self.points[cand] - centre, axis=1)))\n",
          1),)),
-    Mutation("e", "p (and G) from a pair of states that straddles another tip's move: the "
-                  "stale flag ignored (Sec. 3.2 a)", (
+    Mutation("e", "p from the wrong pair of points: (0, 0) and (delta_i, F_i), the triangle's "
+                  "other side, in place of (delta_i-1, F_i-1) and (delta_i, F_i) (Sec. 3.2 a), "
+                  "in all four places p is measured", (
+        ("demfat/damage.py",
+         "force_release(k0[i], delta_prev[i], force_prev[i], delta[i], force[i])",
+         "force_release(k0[i], 0.0, 0.0, delta[i], force[i])", 1),
+        ("demfat/fatigue.py", "p_model = (-k0 * (delta - delta0) / (force - force0))[k]",
+         "p_model = (-k0 * delta / force)[k]", 1),
+        ("demfat/fatigue.py", "p1 = -k0[new] * (delta[new] - delta0) / (force[new] - force0)",
+         "p1 = -k0[new] * delta[new] / force[new]", 1),
+        ("demfat/fatigue.py", "p_new = -k0 * (delta - self.delta) / (force - self.force)",
+         "p_new = -k0 * delta / force", 1))),
+    Mutation("e2", "p and G from a pair of states that straddles another tip's move (the stale "
+                   "flag ignored, Sec. 3.2 a): changes N by 2e-6 (up to 7e-4 near final fracture) only, since U_c = "
+                   "k0 dD delta_i-1 delta_i / 2 holds across the move", (
         ("demfat/damage.py", "        if stale[i]:\n", "        if False:\n", 1),)),
 )
 
