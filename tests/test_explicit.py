@@ -23,22 +23,25 @@ def plate_d4():
 
 def test_intact_plate(plate_d4):
     """Density scaling, local damping 0.7, unbalanced-force ratio 1e-6: the intact delta_bar
-    within 1e-4 of (n_rows - 1) d sigma / E, in a few thousand sweeps from rest."""
+    within 6e-7 of (n_rows - 1) d sigma / E (measured 1.8e-7), in a few thousand sweeps from
+    rest."""
     sp = plate_d4
     solver = ExplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
                             np.zeros(sp.packing.n_contacts), sp.thickness, tolerance=1e-6)
     expected = (round(PLATE["height"] / 4e-3) - 1) * 4e-3 * PLATE["sigma"] / E
-    assert rel(solver.delta_bar(), expected) < 1e-4
+    assert rel(solver.delta_bar(), expected) < 6e-7
     assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 20_000
 
 
 @pytest.mark.parametrize("damping", ["local", "viscous"])
 def test_cracked_plate_matches_implicit(plate_d4, damping):
-    """With the initial cracks: delta_bar and the tip contacts' normal forces within 1e-4."""
+    """With the initial cracks: delta_bar within 6e-6 (measured 2.0e-6 local, 3.9e-8
+    viscous) and the tip contacts' normal displacements within 1e-4 (measured 2.7e-5,
+    2.8e-5) of the implicit solve."""
     sp = plate_d4
     implicit = ImplicitSolver.for_specimen(sp)
     explicit = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-6)
-    assert rel(explicit.delta_bar(), implicit.delta_bar()) < 1e-4
+    assert rel(explicit.delta_bar(), implicit.delta_bar()) < 6e-6
     dn_e, _ = explicit.contact_displacements(sp.tips)
     dn_i, _ = implicit.contact_displacements(sp.tips)
     np.testing.assert_allclose(dn_e, dn_i, rtol=1e-4)
@@ -150,8 +153,12 @@ def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, fl
     """The fused pass (every contact on the previous step's state) against the two-pass
     reference, to round-off, also with contacts stored from the higher index. Local damping
     only for a few sweeps: sign(v) at v = 0 turns a rounding difference in a particle just
-    reached by the wave into a different force."""
+    reached by the wave into a different force. Two threads for 40 viscous sweeps, enough
+    for the waves from both loaded edges to cross the 40 rows: every sweep is a parallel
+    region, which costs a scheduler slice when the other core is busy."""
     sp = _flipped(plate_d4) if flip else plate_d4
+    if threads > 1:
+        sweeps = min(sweeps, 40)
     solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads, tolerance=0.0,
                                          max_sweeps=sweeps, min_block_contacts=0)
     with pytest.raises(NotConverged):
@@ -162,9 +169,30 @@ def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, fl
 
 
 @pytest.mark.parametrize("damping", ["local", "viscous"])
+def test_two_threads_sweep_bit_for_bit(plate_d4, damping):
+    """The race-free two-block kernel sums every particle's forces in the one-block order:
+    after the same 30 sweeps the two-thread state equals the one-thread state bit for bit
+    (the fast form of the next test: equal sweeps imply equal equilibria)."""
+    sp = plate_d4
+    states = []
+    for threads in (1, 2):
+        solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads,
+                                             tolerance=0.0, max_sweeps=30,
+                                             min_block_contacts=0)
+        assert solver._threads == threads
+        with pytest.raises(NotConverged):
+            solver.delta_bar()
+        states.append(solver._u)
+    assert np.abs(states[0]).max() > 0
+    np.testing.assert_array_equal(states[1], states[0])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damping", ["local", "viscous"])
 def test_two_threads_give_the_same_equilibrium(plate_d4, damping):
     """The race-free two-block kernel sums every particle's forces in the one-block order:
-    the same sweeps and delta_bar to round-off (in fact bit for bit)."""
+    the same sweeps and delta_bar to round-off (in fact bit for bit). Slow: thousands of
+    parallel regions, each a scheduler slice on a busy machine (17 s idle, minutes loaded)."""
     sp = plate_d4
     one = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7)
     two = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7, threads=2,
