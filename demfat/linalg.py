@@ -190,3 +190,47 @@ def unit_lower_transpose_solve(indptr, indices, data, y):
     LDL^T solve; each column of L is a row of L^T, so this is a gather)."""
     for j in range(len(y) - 1, -1, -1):
         _back_substitute(indptr, indices, data, y, j)
+
+
+@njit(**JIT)
+def unit_lower_solve(indptr, indices, data, y):
+    """y <- L^-1 y in place for a unit lower-triangular L in CSC (the forward half of an
+    LDL^T solve: a scatter of each column)."""
+    for j in range(len(y)):
+        yj = y[j]
+        if yj != 0.0:
+            for q in range(indptr[j], indptr[j + 1]):
+                i = indices[q]
+                if i > j:
+                    y[i] -= data[q] * yj
+
+
+@njit(**JIT)
+def unit_lower_from_cholesky(indptr, indices, data, rows):
+    """Rewrite a Cholesky factor C (CSC, diagonal first in each column) in place as the unit
+    lower L = C diag(C)^-1 without its exact zeros (the padding of supernodes, which no
+    solve needs): ``indptr`` is updated, the kept values move to the front of ``data`` and
+    their row indices are written to ``rows`` (any integer type). Returns diag(C)^2 (D of
+    L D L^T) and the count of kept entries."""
+    n = len(indptr) - 1
+    d2 = np.empty(n)
+    count = 0
+    start = indptr[0]
+    for j in range(n):
+        end = indptr[j + 1]
+        d = data[start]
+        d2[j] = d * d
+        indptr[j] = count
+        for q in range(start, end):
+            i = indices[q]
+            if i == j:
+                rows[count] = i
+                data[count] = 1.0
+                count += 1
+            elif data[q] != 0.0:
+                rows[count] = i
+                data[count] = data[q] / d
+                count += 1
+        start = end
+    indptr[n] = count
+    return d2, count

@@ -35,11 +35,16 @@ def test_sparse_triangular_solve_matches_dense():
         assert not work.any() and not mark.any()
 
 
-@pytest.mark.parametrize("symmetric", [True, False])
-def test_bilinear_forms_of_contact_vectors(plate_factory, symmetric):
+ROUTES = [("cholmod", True), ("superlu", True), ("superlu", False)]
+
+
+@pytest.mark.parametrize("backend, symmetric", ROUTES)
+def test_bilinear_forms_of_contact_vectors(plate_factory, monkeypatch, backend, symmetric):
     """u^T K0^-1 v from the sparse factors (W_u . V_v) equals the full solve, for contact
-    vectors of the cracked d = 4 mm plate; both the LDL^T route and the U^T route."""
+    vectors of the cracked d = 4 mm plate; the LDL^T route of either factorisation and
+    SuperLU's U^T route."""
     sp_ = plate_factory(4e-3)
+    monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
     factor = solver._k0
     assert isinstance(factor, SparseFactor) and factor._symmetric
@@ -62,8 +67,8 @@ def test_bilinear_forms_of_contact_vectors(plate_factory, symmetric):
             assert abs(w_dense[vv[0]] @ vv[1] - exact) <= 1e-12 * abs(exact) + 1e-24
 
 
-@pytest.mark.parametrize("symmetric", [True, False])
-def test_full_field_equals_direct_solve(plate_factory, symmetric):
+@pytest.mark.parametrize("backend, symmetric", ROUTES)
+def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, symmetric):
     """After two commits (broken contacts in the base) and with two partly damaged tips
     active, the displacement field equals a direct sparse solve of K(D) f, through the
     half-solve from the sparse factors (symmetric pivoting) and through the full solve."""
@@ -72,7 +77,9 @@ def test_full_field_equals_direct_solve(plate_factory, symmetric):
     from demfat.contact import stiffness_triplets
 
     sp_ = plate_factory(4e-3)
+    monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
+    assert solver._k0.backend_used == backend
     solver._k0._symmetric = symmetric
     line = sp_.crack_lines
     solver.set_damage(line[:, 3], 1.0)
@@ -125,3 +132,34 @@ def test_restricted_back_substitution_equals_full():
         assert np.array_equal(got, full[targets])
     assert known.sum() < n  # only the reach was computed
     assert np.array_equal(y_work[known], full[known])
+
+
+def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory):
+    """CHOLMOD's Cholesky rewritten as unit L and D (exact zeros dropped, int32 rows):
+    P K0 P^T = L D L^T to round-off, and the full solve has a round-off residual. CHOLMOD is
+    the default factorisation (cvxopt is a dependency)."""
+    sp_ = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp_)
+    factor = solver._k0
+    assert factor.backend_used == "cholmod" and factor._symmetric
+    indptr, indices, data = factor._l
+    assert indices.dtype == np.int32 and np.all(data != 0.0)
+    n = len(indptr) - 1
+    lower = sp.csc_matrix((data, indices, indptr), shape=(n, n))
+    assert np.all(lower.diagonal() == 1.0) and sp.triu(lower, 1).nnz == 0
+    p = sp_.packing
+    from demfat.contact import stiffness_triplets
+
+    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
+                                          sp_.ks, sp_.damage0)
+    reduced = solver._reduced
+    rows, cols = reduced[rows], reduced[cols]
+    keep = (rows < n) & (cols < n)
+    k0 = sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
+    order = np.argsort(factor._perm_r)  # factor row k is dof order[k]
+    permuted = k0[order][:, order].toarray()
+    ldlt = (lower @ sp.diags(factor._udiag) @ lower.T).toarray()
+    np.testing.assert_allclose(ldlt, permuted, rtol=0, atol=1e-12 * np.abs(permuted).max())
+    b = np.random.default_rng(0).normal(size=(n, 2))
+    x = factor.solve(b)
+    assert np.linalg.norm(k0 @ x - b) <= 1e-12 * np.linalg.norm(k0 @ np.abs(x))

@@ -1,7 +1,8 @@
 """Exact quasi-static equilibrium: one sparse factorisation, then low-rank updates.
 
-K(D) = sum_c (1 - D_c)(k_n bn bn^T + k_s bs bs^T) is factorised once, K0 = Pr^T L U Pc^T
-(SuperLU, minimum-degree ordering), at the damage D0 given at construction (the initial crack).
+K(D) = sum_c (1 - D_c)(k_n bn bn^T + k_s bs bs^T) is factorised once, K0 = P^T L D L^T P
+(CHOLMOD, or SuperLU where cvxopt is missing: ``demfat.solvers.factor``), at the damage D0
+given at construction (the initial crack).
 A change of damage on a set S of contacts is the rank-2|S| update K = K0 - U diag(w) U^T with
 w = (D - D0)(k_n, k_s) per contact, solved by the Woodbury identity through a small capacitance
 matrix. Two levels keep each fatigue step cheap:
@@ -34,94 +35,13 @@ import scipy.sparse.linalg as spla
 from demfat._jit import start_up
 from demfat.contact import contact_b_vectors, stiffness_triplets
 from demfat.errors import OutOfMemory, SingularStiffness
-from demfat.linalg import (DET_MIN, active_update, sparse_dots, sparse_triangular_solve,
-                           unit_lower_transpose_solve, unit_lower_transpose_solve_at)
+from demfat.linalg import DET_MIN, active_update, sparse_dots
+from demfat.solvers.factor import SparseFactor
 
 #: Reciprocal condition number below which a capacitance matrix is taken as singular.
 RCOND_MIN = 1e-12
 #: Relative residual of the first solve above which K0 is taken as singular.
 RESIDUAL_MAX = 1e-6
-
-
-class SparseFactor:
-    """K0 = Pr^T L U Pc^T with full solves and sparse solves of local vectors.
-
-    With symmetric pivoting (Pc = Pr^T, SuperLU's symmetric mode on an SPD matrix) U = D L^T
-    to round-off (measured 3e-15 relative) and u^T K0^-1 v = (L^-1 Pr u)^T D^-1 (L^-1 Pr v):
-    one sparse solve per vector. Otherwise the second factor is a sparse solve with U^T.
-    """
-
-    def __init__(self, k0):
-        self.lu = spla.splu(k0, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                            options=dict(SymmetricMode=True))
-        n = k0.shape[0]
-        lower = self.lu.L
-        self._l = (lower.indptr, lower.indices, lower.data)
-        del lower
-        self._perm_r = self.lu.perm_r.astype(np.int64)
-        self._perm_c = self.lu.perm_c.astype(np.int64)
-        self._symmetric = bool(np.array_equal(self._perm_r, self._perm_c))
-        self._udiag = self.lu.U.diagonal()
-        self._ut = None
-        self._work = np.zeros(n)
-        self._work2 = np.zeros((n, 2))
-        self._mark = np.zeros(n, np.bool_)
-        self._stack = np.empty(n, np.int64)
-
-    def solve(self, b):
-        return self.lu.solve(b)
-
-    def split(self, dofs, coef):
-        """Sparse factors of two local vectors u_r (``coef[:, r]`` at reduced ``dofs``, the same
-        rows): returns [(V, W)] per vector, each (indices, values), with V = L^-1 Pr u and
-        W = U^-T Pc^T u, so that u^T K0^-1 v = W_u . V_v. Both share one reach."""
-        idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._perm_r[dofs], coef,
-                                         self._work2, self._mark, self._stack)
-        if self._symmetric:
-            w = v / self._udiag[idx, None]
-            return [((idx, v[:, r].copy()), (idx, w[:, r].copy())) for r in range(2)]
-        if self._ut is None:
-            ut = self.lu.U.tocsr()  # the CSC arrays of U^T
-            self._ut = (ut.indptr, ut.indices, ut.data)
-        idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._perm_c[dofs],
-                                           coef, self._work2, self._mark, self._stack)
-        return [((idx, v[:, r].copy()), (idx_w, w[:, r].copy())) for r in range(2)]
-
-    def _forward(self, vectors, coefficients):
-        """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted)."""
-        y = np.zeros(len(self._work))
-        for (idx, val), c in zip(vectors, coefficients):
-            y[idx] += c * val  # indices are unique within one vector
-        y /= self._udiag
-        return y
-
-    def solve_split(self, vectors, coefficients):
-        """K0^-1 sum_k c_k u_k from the V factors of the u_k (symmetric pivoting only): the
-        forward half L^-1 Pr u is already known, so only D^-1 and the backward L^-T remain,
-        half the work of a full solve."""
-        y = self._forward(vectors, coefficients)
-        unit_lower_transpose_solve(*self._l, y)
-        return y[self._perm_c]
-
-    def partial_solve(self, vectors, coefficients):
-        """Start x = K0^-1 sum_k c_k u_k for evaluation at a few entries (``solve_at``):
-        the forward half from the V factors; nothing of the backward half yet."""
-        return self._forward(vectors, coefficients), np.zeros(len(self._work), np.bool_)
-
-    def solve_at(self, partial, dofs):
-        """Entries ``dofs`` of the x of ``partial``: the backward solve restricted to what
-        they depend on (a few thousand nodes of n), reusing what earlier calls computed."""
-        y, known = partial
-        return unit_lower_transpose_solve_at(*self._l, y, known, self._perm_c[dofs],
-                                             self._stack)
-
-    def scatter(self, vector):
-        """``vector`` (indices, values) written into the dense scratch; returns it."""
-        self._work[vector[0]] = vector[1]
-        return self._work
-
-    def clear(self, vector):
-        self._work[vector[0]] = 0.0
 
 
 class _SparseColumns:
@@ -147,7 +67,7 @@ class _SparseColumns:
 
 
 class ImplicitSolver:
-    """Direct sparse LU (SuperLU) with two-level Woodbury updates for damage changes."""
+    """Direct sparse Cholesky with two-level Woodbury updates for damage changes."""
 
     name = "implicit"
 

@@ -1,0 +1,174 @@
+"""The implicit solver's factorisation K0 = P^T L D L^T P, and solves restricted to a reach.
+
+The stiffness is symmetric positive definite once the constraints are removed, so a Cholesky
+factorisation stores half of an LU. CHOLMOD's supernodal Cholesky (Chen, Davis, Hager &
+Rajamanickam 2008, through cvxopt) computes P K0 P^T = C C^T with its own fill-reducing
+ordering; it is rewritten once as a unit lower L = C diag(C)^-1 and D = diag(C)^2 in CSC
+arrays (float64 values, int32 row indices, the exact zeros of supernodal padding dropped),
+on which the solver's own sparse triangular solves run (``demfat.linalg``). Where cvxopt is
+not installed, SuperLU (scipy) in symmetric mode gives the same L D L^T to round-off.
+"""
+
+import numpy as np
+
+from demfat.linalg import (sparse_triangular_solve, unit_lower_from_cholesky, unit_lower_solve,
+                           unit_lower_transpose_solve, unit_lower_transpose_solve_at)
+
+
+def _cholmod_factor(k0):
+    """(indptr, indices, data, diag, perm) of the unit lower L and D of K0 from CHOLMOD, with
+    perm[i] the factor row of dof i. Raises RuntimeError if K0 is not positive definite."""
+    import scipy.sparse as sp
+    from cvxopt import cholmod, matrix, spmatrix
+
+    n = k0.shape[0]
+    low = sp.tril(k0, format="coo")
+    a = spmatrix(low.data, low.row.astype(np.int64), low.col.astype(np.int64), (n, n))
+    del low
+    options = dict(cholmod.options)
+    cholmod.options.clear()
+    cholmod.options.update(supernodal=2)  # supernodal L L^T
+    try:
+        factor = cholmod.symbolic(a, uplo="L")
+        cholmod.numeric(a, factor)
+    except ArithmeticError as exc:
+        raise RuntimeError(f"not positive definite (CHOLMOD, column {exc})") from None
+    finally:
+        cholmod.options.clear()
+        cholmod.options.update(options)
+    del a
+    # P b for b = 0, 1, ..., n-1 is the ordering itself: row k of the factor is dof order[k].
+    order = matrix(np.arange(n, dtype=float))
+    cholmod.solve(factor, order, sys=7)
+    perm = np.empty(n, np.int64)
+    perm[np.asarray(order, float).ravel().astype(np.int64)] = np.arange(n)
+    del order
+    lower = cholmod.getfactor(factor)
+    del factor
+    indptr, indices, data = lower.CCS
+    del lower
+    indptr = np.asarray(indptr, np.int64).ravel()
+    data = np.asarray(data).ravel()
+    indices = np.asarray(indices).ravel()
+    if not np.array_equal(indices[indptr[:-1]], np.arange(n)):
+        raise RuntimeError("CHOLMOD factor without a leading diagonal")
+    rows = np.empty(len(indices), np.int32 if n < 2**31 else np.int64)
+    diag, count = unit_lower_from_cholesky(indptr, indices, data, rows)
+    del indices
+    return indptr, rows[:count], data[:count], diag, perm  # views: no second copy
+
+
+def _cholmod_available():
+    try:
+        import cvxopt.cholmod  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class SparseFactor:
+    """K0 = Pr^T L U Pc^T with full solves and sparse solves of local vectors.
+
+    With symmetric pivoting (Pc = Pr^T: CHOLMOD always, SuperLU's symmetric mode on an SPD
+    matrix) U = D L^T and u^T K0^-1 v = (L^-1 Pr u)^T D^-1 (L^-1 Pr v): one sparse solve per
+    vector. Otherwise (SuperLU only) the second factor is a sparse solve with U^T.
+    """
+
+    #: "cholmod", "superlu", or None for CHOLMOD where cvxopt is installed.
+    backend = None
+
+    def __init__(self, k0):
+        n = k0.shape[0]
+        backend = self.backend or ("cholmod" if _cholmod_available() else "superlu")
+        self.backend_used = backend
+        self.lu = None
+        if backend == "cholmod":
+            *self._l, self._udiag, perm = _cholmod_factor(k0)
+            self._perm_r = self._perm_c = perm
+        else:
+            import scipy.sparse.linalg as spla
+
+            self.lu = spla.splu(k0, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                options=dict(SymmetricMode=True))
+            lower = self.lu.L
+            self._l = (lower.indptr, lower.indices, lower.data)
+            del lower
+            self._perm_r = self.lu.perm_r.astype(np.int64)
+            self._perm_c = self.lu.perm_c.astype(np.int64)
+            self._udiag = self.lu.U.diagonal()
+        self._symmetric = bool(np.array_equal(self._perm_r, self._perm_c))
+        self._ut = None
+        self._work = np.zeros(n)
+        self._work2 = np.zeros((n, 2))
+        self._mark = np.zeros(n, np.bool_)
+        self._stack = np.empty(n, np.int64)
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of L (with its diagonal)."""
+        return len(self._l[1])
+
+    def solve(self, b):
+        """K0^-1 b for b of shape (n,) or (n, m)."""
+        if self.lu is not None:
+            return self.lu.solve(b)
+        y = np.zeros(b.shape)
+        y[self._perm_r] = b
+        y = np.ascontiguousarray(y.reshape(len(y), -1).T)
+        for col in y:
+            unit_lower_solve(*self._l, col)
+            col /= self._udiag
+            unit_lower_transpose_solve(*self._l, col)
+        return y.T[self._perm_c].reshape(b.shape)
+
+    def split(self, dofs, coef):
+        """Sparse factors of two local vectors u_r (``coef[:, r]`` at reduced ``dofs``, the same
+        rows): returns [(V, W)] per vector, each (indices, values), with V = L^-1 Pr u and
+        W = U^-T Pc^T u, so that u^T K0^-1 v = W_u . V_v. Both share one reach."""
+        idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._perm_r[dofs], coef,
+                                         self._work2, self._mark, self._stack)
+        if self._symmetric:
+            w = v / self._udiag[idx, None]
+            return [((idx, v[:, r].copy()), (idx, w[:, r].copy())) for r in range(2)]
+        if self._ut is None:
+            ut = self.lu.U.tocsr()  # the CSC arrays of U^T
+            self._ut = (ut.indptr, ut.indices, ut.data)
+        idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._perm_c[dofs],
+                                           coef, self._work2, self._mark, self._stack)
+        return [((idx, v[:, r].copy()), (idx_w, w[:, r].copy())) for r in range(2)]
+
+    def _forward(self, vectors, coefficients):
+        """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted)."""
+        y = np.zeros(len(self._work))
+        for (idx, val), c in zip(vectors, coefficients):
+            y[idx] += c * val  # indices are unique within one vector
+        y /= self._udiag
+        return y
+
+    def solve_split(self, vectors, coefficients):
+        """K0^-1 sum_k c_k u_k from the V factors of the u_k (symmetric pivoting only): the
+        forward half L^-1 Pr u is already known, so only D^-1 and the backward L^-T remain,
+        half the work of a full solve."""
+        y = self._forward(vectors, coefficients)
+        unit_lower_transpose_solve(*self._l, y)
+        return y[self._perm_c]
+
+    def partial_solve(self, vectors, coefficients):
+        """Start x = K0^-1 sum_k c_k u_k for evaluation at a few entries (``solve_at``):
+        the forward half from the V factors; nothing of the backward half yet."""
+        return self._forward(vectors, coefficients), np.zeros(len(self._work), np.bool_)
+
+    def solve_at(self, partial, dofs):
+        """Entries ``dofs`` of the x of ``partial``: the backward solve restricted to what
+        they depend on (a few thousand nodes of n), reusing what earlier calls computed."""
+        y, known = partial
+        return unit_lower_transpose_solve_at(*self._l, y, known, self._perm_c[dofs],
+                                             self._stack)
+
+    def scatter(self, vector):
+        """``vector`` (indices, values) written into the dense scratch; returns it."""
+        self._work[vector[0]] = vector[1]
+        return self._work
+
+    def clear(self, vector):
+        self._work[vector[0]] = 0.0
