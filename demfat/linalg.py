@@ -73,47 +73,57 @@ def active_update(g, y, ids, damage, damage_base, kn, ks):
 
 
 @njit(**JIT)
-def reach(indptr, indices, start, mark, stack):
-    """Sorted nodes reachable from ``start`` in the graph of a lower-triangular T (CSC; edge
-    j -> i for every entry T_ij, i > j): the nonzeros of T^-1 b for b with nonzeros at
-    ``start`` (Gilbert-Peierls), and equally every x_i that x_start of T^-T y depends on.
-    Nodes already set in ``mark`` are neither returned nor followed; ``mark`` is left set on
-    the returned nodes. ``stack`` (n) is scratch."""
-    top = 0
-    for t in range(len(start)):
-        j = start[t]
-        if not mark[j]:
-            mark[j] = True
-            stack[top] = j
-            top += 1
-    count = 0
-    found = np.empty(len(mark), np.int64)
-    while top > 0:
-        top -= 1
-        j = stack[top]
-        found[count] = j
-        count += 1
-        for q in range(indptr[j], indptr[j + 1]):
+def elimination_tree(indptr, indices):
+    """Parent of each node in the elimination tree of a symmetric matrix A (CSC pattern, both
+    triangles or the upper one), -1 for a root: Liu's algorithm with path compression (Liu
+    1990, "The role of elimination trees in sparse factorization"). Every nonzero L_ij of
+    its Cholesky factor has i on the tree path from j to the root, so that path holds the
+    nonzeros of L^-1 e_j and everything x_j of L^-T y depends on."""
+    n = len(indptr) - 1
+    parent = np.full(n, -1, np.int64)
+    ancestor = np.full(n, -1, np.int64)
+    for k in range(n):
+        for q in range(indptr[k], indptr[k + 1]):
             i = indices[q]
-            if i > j and not mark[i]:
-                mark[i] = True
-                stack[top] = i
-                top += 1
-    return np.sort(found[:count])  # a topological order: edges of T go to larger indices
+            while i != -1 and i < k:
+                step = ancestor[i]
+                ancestor[i] = k
+                if step == -1:
+                    parent[i] = k
+                i = step
+    return parent
 
 
 @njit(**JIT)
-def sparse_triangular_solve(indptr, indices, data, diag, unit, rhs_index, rhs_value, work,
-                            mark, stack):
+def reach(parent, start, mark, found):
+    """Sorted nodes on the elimination-tree paths from ``start`` to the root: a superset of
+    the nonzeros of L^-1 b for b with nonzeros at ``start`` (Gilbert-Peierls), and equally
+    of every x_i that x_start of L^-T y depends on; its cost is its length, not the entries
+    of L it touches. Nodes already set in ``mark`` end a path and are not returned; ``mark``
+    is left set on the returned nodes. ``found`` (n) is scratch."""
+    count = 0
+    for t in range(len(start)):
+        j = start[t]
+        while j >= 0 and not mark[j]:
+            mark[j] = True
+            found[count] = j
+            count += 1
+            j = parent[j]
+    return np.sort(found[:count])  # a topological order: parents have larger indices
+
+
+@njit(**JIT)
+def sparse_triangular_solve(indptr, indices, data, diag, unit, parent, rhs_index, rhs_value,
+                            work, mark, stack):
     """X = T^-1 B for a sparse lower-triangular T (CSC) and m sparse right-hand sides that
     share their nonzero rows ``rhs_index`` (values ``rhs_value``, (k, m)): Gilbert-Peierls.
 
-    Only the nodes reachable from those rows through T's graph are visited (the same reach
-    serves all m columns). ``diag`` is T's diagonal (ignored when ``unit``). ``work`` (n, m,
+    Only the nodes on the elimination-tree paths of those rows are visited (``parent``, see
+    ``elimination_parents``; the same reach serves all m columns). ``diag`` is T's diagonal (ignored when ``unit``). ``work`` (n, m,
     zero), ``mark`` (n, False) and ``stack`` (n) are scratch arrays, returned clean. Returns
     the sorted nonzero rows of X and their values, (count, m).
     """
-    order = reach(indptr, indices, rhs_index, mark, stack)
+    order = reach(parent, rhs_index, mark, stack)
     count = len(order)
     m = rhs_value.shape[1]
     for t in range(len(rhs_index)):
@@ -152,16 +162,16 @@ def _back_substitute(indptr, indices, data, y, j):
 
 
 @njit(**JIT)
-def unit_lower_transpose_solve_at(indptr, indices, data, y, known, targets, stack):
+def unit_lower_transpose_solve_at(indptr, indices, data, parent, y, known, targets, stack):
     """Entries ``targets`` of x = L^-T y for a unit lower-triangular L (CSC), without the rest.
 
     x_j = y_j - sum_{i > j} L_ij x_i needs x on the pattern of column j only, so the work is
-    the reach of ``targets`` in L's graph (the nodes a sparse forward solve from them would
-    visit), not all of L. ``y`` holds x where ``known`` is set and y elsewhere; the entries
-    computed here are written back and marked known, so later calls on the same y only add
+    the reach of ``targets`` (their elimination-tree paths, ``parent``), not all of L.
+    ``y`` holds x where ``known`` is set and y elsewhere; the entries computed here are
+    written back and marked known, so later calls on the same y only add
     what they newly reach. ``stack`` (n) is scratch.
     """
-    order = reach(indptr, indices, targets, known, stack)  # sets known on the new nodes
+    order = reach(parent, targets, known, stack)  # sets known on the new nodes
     for t in range(len(order) - 1, -1, -1):
         _back_substitute(indptr, indices, data, y, order[t])
     out = np.empty(len(targets))
@@ -208,10 +218,10 @@ def unit_lower_solve(indptr, indices, data, y):
 @njit(**JIT)
 def unit_lower_from_cholesky(indptr, indices, data, rows):
     """Rewrite a Cholesky factor C (CSC, diagonal first in each column) in place as the unit
-    lower L = C diag(C)^-1 without its exact zeros (the padding of supernodes, which no
-    solve needs): ``indptr`` is updated, the kept values move to the front of ``data`` and
-    their row indices are written to ``rows`` (any integer type). Returns diag(C)^2 (D of
-    L D L^T) and the count of kept entries."""
+    lower L = C diag(C)^-1 without its exact zeros (the padding of supernodes outside the
+    factor's true pattern, which no solve needs): ``indptr`` is updated, the kept values
+    move to the front of ``data`` and their row indices are written to ``rows`` (any
+    integer type). Returns diag(C)^2 (D of L D L^T) and the count of kept entries."""
     n = len(indptr) - 1
     d2 = np.empty(n)
     count = 0

@@ -4,19 +4,26 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from demfat.linalg import sparse_triangular_solve
+from demfat.linalg import elimination_tree, sparse_triangular_solve
 from demfat.solvers.implicit import ImplicitSolver, SparseFactor
 
 
+def _cholesky_pattern(rng, n, density):
+    """The Cholesky factor T of a random sparse SPD matrix A (dense, zeros dropped) and the
+    elimination tree of A."""
+    a = sp.random(n, n, density=density, random_state=rng).toarray()
+    a = sp.csc_matrix(a + a.T + n * np.eye(n))
+    t = sp.csc_matrix(np.linalg.cholesky(a.toarray()))
+    return t, elimination_tree(a.indptr, a.indices)
+
+
 def test_sparse_triangular_solve_matches_dense():
-    """X = T^-1 B for a random sparse lower-triangular T and two right-hand sides on the same
-    3 rows: the reach-limited solve equals the dense solve, with or without a unit diagonal;
-    scratch comes back clean."""
+    """X = T^-1 B for a random sparse lower-triangular T (a Cholesky pattern) and two
+    right-hand sides on the same 3 rows: the solve restricted to the elimination-tree paths
+    equals the dense solve, with or without a unit diagonal; scratch comes back clean."""
     rng = np.random.default_rng(1)
     n = 60
-    t = sp.random(n, n, density=0.08, random_state=rng, format="csc")
-    t = sp.tril(t, -1).tocsc() + sp.diags(rng.uniform(1, 2, n))
-    t = t.tocsc()
+    t, parent = _cholesky_pattern(rng, n, 0.03)
     work, mark, stack = np.zeros((n, 2)), np.zeros(n, np.bool_), np.empty(n, np.int64)
     b_idx = np.array([5, 17, 40])
     b_val = np.array([[1.0, 0.3], [-2.0, 0.0], [0.5, -1.5]])
@@ -27,11 +34,11 @@ def test_sparse_triangular_solve_matches_dense():
         if unit:
             np.fill_diagonal(dense, 1.0)
         idx, val = sparse_triangular_solve(t.indptr, t.indices, t.data, t.diagonal(), unit,
-                                           b_idx, b_val, work, mark, stack)
+                                           parent, b_idx, b_val, work, mark, stack)
         x = np.zeros((n, 2))
         x[idx] = val
         np.testing.assert_allclose(x, np.linalg.solve(dense, b), rtol=1e-12, atol=1e-14)
-        assert np.all(np.diff(idx) > 0) and idx[0] == 5
+        assert np.all(np.diff(idx) > 0) and idx[0] == 5 and len(idx) < n
         assert not work.any() and not mark.any()
 
 
@@ -117,8 +124,9 @@ def test_restricted_back_substitution_equals_full():
 
     rng = np.random.default_rng(3)
     n = 300
-    dense = np.tril(rng.random((n, n)) < 0.02, -1) * rng.normal(size=(n, n)) + np.eye(n)
-    lower = sp.csc_matrix(dense)
+    lower, parent = _cholesky_pattern(rng, n, 0.004)
+    lower = (lower @ sp.diags(1.0 / lower.diagonal())).tocsc()  # unit diagonal
+    dense = lower.toarray()
     y = rng.normal(size=n)
     full = y.copy()
     unit_lower_transpose_solve(lower.indptr, lower.indices, lower.data, full)
@@ -127,11 +135,11 @@ def test_restricted_back_substitution_equals_full():
     y_work = y.copy()
     for targets in ([5, 77, 200, 299, 5], [76, 5, 0]):  # the second reuses the first's reach
         targets = np.array(targets, np.int64)
-        got = unit_lower_transpose_solve_at(lower.indptr, lower.indices, lower.data, y_work,
-                                            known, targets, stack)
-        assert np.array_equal(got, full[targets])
+        got = unit_lower_transpose_solve_at(lower.indptr, lower.indices, lower.data, parent,
+                                            y_work, known, targets, stack)
+        np.testing.assert_allclose(got, full[targets], rtol=1e-13, atol=1e-13)
     assert known.sum() < n  # only the reach was computed
-    assert np.array_equal(y_work[known], full[known])
+    np.testing.assert_allclose(y_work[known], full[known], rtol=1e-13, atol=1e-13)
 
 
 def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory):
@@ -147,6 +155,18 @@ def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory
     n = len(indptr) - 1
     lower = sp.csc_matrix((data, indices, indptr), shape=(n, n))
     assert np.all(lower.diagonal() == 1.0) and sp.triu(lower, 1).nnz == 0
+    assert np.all(factor._parent[:-1] > np.arange(n - 1))  # one tree: only the last is a root
+    # Every stored L_ij is on the elimination-tree path of j (what the restricted solves
+    # rely on): climbing from j by parents meets each row i of column j in increasing order.
+    parent = factor._parent
+    for j in range(n):
+        rows = np.sort(indices[indptr[j]:indptr[j + 1]])
+        node = j
+        for i in rows[rows > j]:
+            while node < i:
+                node = parent[node]
+                assert node >= 0
+            assert node == i
     p = sp_.packing
     from demfat.contact import stiffness_triplets
 

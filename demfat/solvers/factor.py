@@ -11,7 +11,8 @@ not installed, SuperLU (scipy) in symmetric mode gives the same L D L^T to round
 
 import numpy as np
 
-from demfat.linalg import (sparse_triangular_solve, unit_lower_from_cholesky, unit_lower_solve,
+from demfat.linalg import (elimination_tree, sparse_triangular_solve,
+                           unit_lower_from_cholesky, unit_lower_solve,
                            unit_lower_transpose_solve, unit_lower_transpose_solve_at)
 
 
@@ -97,6 +98,13 @@ class SparseFactor:
             self._perm_c = self.lu.perm_c.astype(np.int64)
             self._udiag = self.lu.U.diagonal()
         self._symmetric = bool(np.array_equal(self._perm_r, self._perm_c))
+        # The elimination tree of the ordered K0 bounds every reach (of L, and of U^T, whose
+        # pattern is L's under diagonal pivoting).
+        order = np.empty(n, np.int64)
+        order[self._perm_r] = np.arange(n)
+        ordered = k0[order][:, order].tocsc()
+        self._parent = elimination_tree(ordered.indptr, ordered.indices)
+        del ordered, order
         self._ut = None
         self._work = np.zeros(n)
         self._work2 = np.zeros((n, 2))
@@ -125,16 +133,18 @@ class SparseFactor:
         """Sparse factors of two local vectors u_r (``coef[:, r]`` at reduced ``dofs``, the same
         rows): returns [(V, W)] per vector, each (indices, values), with V = L^-1 Pr u and
         W = U^-T Pc^T u, so that u^T K0^-1 v = W_u . V_v. Both share one reach."""
-        idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._perm_r[dofs], coef,
-                                         self._work2, self._mark, self._stack)
+        idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._parent,
+                                         self._perm_r[dofs], coef, self._work2, self._mark,
+                                         self._stack)
         if self._symmetric:
             w = v / self._udiag[idx, None]
             return [((idx, v[:, r].copy()), (idx, w[:, r].copy())) for r in range(2)]
         if self._ut is None:
             ut = self.lu.U.tocsr()  # the CSC arrays of U^T
             self._ut = (ut.indptr, ut.indices, ut.data)
-        idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._perm_c[dofs],
-                                           coef, self._work2, self._mark, self._stack)
+        idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._parent,
+                                           self._perm_c[dofs], coef, self._work2, self._mark,
+                                           self._stack)
         return [((idx, v[:, r].copy()), (idx_w, w[:, r].copy())) for r in range(2)]
 
     def _forward(self, vectors, coefficients):
@@ -162,8 +172,8 @@ class SparseFactor:
         """Entries ``dofs`` of the x of ``partial``: the backward solve restricted to what
         they depend on (a few thousand nodes of n), reusing what earlier calls computed."""
         y, known = partial
-        return unit_lower_transpose_solve_at(*self._l, y, known, self._perm_c[dofs],
-                                             self._stack)
+        return unit_lower_transpose_solve_at(*self._l, self._parent, y, known,
+                                             self._perm_c[dofs], self._stack)
 
     def scatter(self, vector):
         """``vector`` (indices, values) written into the dense scratch; returns it."""
