@@ -244,3 +244,45 @@ def unit_lower_from_cholesky(indptr, indices, data, rows):
         start = end
     indptr[n] = count
     return d2, count
+
+
+@njit(**JIT)
+def unit_lower_from_supernodes(first, row_start, value_start, rows, values):
+    """The unit lower L and D of a supernodal Cholesky factor C (CHOLMOD's layout, L L^T):
+    supernode k holds columns first[k] .. first[k+1]-1, whose rows are
+    rows[row_start[k]:row_start[k+1]] (its own columns first) and whose values are a dense
+    column-major block at values[value_start[k]:] with one column per factor column.
+    Returns CSC (indptr int64, indices int32, data) of L = C diag(C)^-1 without C's exact
+    zeros (the padding of supernodes outside the factor's true pattern) and D = diag(C)^2."""
+    n = first[len(first) - 1]
+    counts = np.zeros(n + 1, np.int64)
+    for k in range(len(first) - 1):
+        height = row_start[k + 1] - row_start[k]
+        for c in range(first[k + 1] - first[k]):
+            base = value_start[k] + c * height
+            kept = 1
+            for r in range(c + 1, height):
+                if values[base + r] != 0.0:
+                    kept += 1
+            counts[first[k] + c + 1] = kept
+    indptr = np.cumsum(counts)
+    indices = np.empty(indptr[n], np.int32)
+    data = np.empty(indptr[n])
+    d2 = np.empty(n)
+    for k in range(len(first) - 1):
+        height = row_start[k + 1] - row_start[k]
+        for c in range(first[k + 1] - first[k]):
+            j = first[k] + c
+            base = value_start[k] + c * height
+            d = values[base + c]
+            d2[j] = d * d
+            q = indptr[j]
+            indices[q] = j
+            data[q] = 1.0
+            for r in range(c + 1, height):
+                v = values[base + r]
+                if v != 0.0:
+                    q += 1
+                    indices[q] = rows[row_start[k] + r]
+                    data[q] = v / d
+    return indptr, indices, data, d2

@@ -183,3 +183,18 @@ def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory
     b = np.random.default_rng(0).normal(size=(n, 2))
     x = factor.solve(b)
     assert np.linalg.norm(k0 @ x - b) <= 1e-12 * np.linalg.norm(k0 @ np.abs(x))
+
+
+def test_supernodes_read_in_place_equal_getfactor(plate_factory, monkeypatch):
+    """The factor read from CHOLMOD's supernodes in place is the one cvxopt's getfactor
+    copies out: same ordering, same L and D entry for entry."""
+    from demfat.solvers import factor as factor_module
+
+    sp_ = plate_factory(4e-3)
+    in_place = ImplicitSolver.for_specimen(sp_)._k0
+    monkeypatch.setattr(factor_module, "_supernodes", lambda factor, n: None)
+    copied = ImplicitSolver.for_specimen(sp_)._k0
+    assert np.array_equal(in_place._perm_r, copied._perm_r)
+    for a, b in zip(in_place._l, copied._l):
+        assert np.array_equal(a, b)
+    assert np.array_equal(in_place._udiag, copied._udiag)

@@ -36,7 +36,7 @@ from demfat._jit import start_up
 from demfat.contact import contact_b_vectors, stiffness_triplets
 from demfat.errors import OutOfMemory, SingularStiffness
 from demfat.linalg import DET_MIN, active_update, sparse_dots
-from demfat.solvers.factor import SparseFactor
+from demfat.solvers.factor import SparseFactor, nested_dissection
 
 #: Reciprocal condition number below which a capacitance matrix is taken as singular.
 RCOND_MIN = 1e-12
@@ -100,10 +100,14 @@ class ImplicitSolver:
         keep = (rows < n) & (cols < n)  # constrained dofs map to n
         k0 = sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
         del rows, cols, vals, keep
+        order = nested_dissection(n_p, packing.contacts)
+        if order is not None:  # particles to reduced dofs, constrained ones dropped
+            order = self._reduced[3 * order[:, None] + np.arange(3)].ravel()
+            order = order[order < n]
         # SuperLU releases the GIL: it factorises on a second core while this thread does
         # numba's one-time start-up, which the kernels used next would otherwise pay.
         with ThreadPoolExecutor(1) as pool:
-            factor = pool.submit(SparseFactor, k0)
+            factor = pool.submit(SparseFactor, k0, order)
             start_up()
             try:
                 self._k0 = factor.result()
