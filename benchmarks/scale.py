@@ -1,16 +1,18 @@
 """Wall time, its split and peak memory of `demfat run` on the Sec. 4.1 plate from d = 4 mm
-(1,000 particles) to d = 0.25 mm (256,000 particles).
+(1,000 particles) to d = 0.125 mm (1,024,000 particles).
 
 The cases are the paper's plate (2b = 100 mm, h = 160 mm, a0 = 12 mm, paper scheme, fixed
 dD = 1e-3) at each diameter. Each runs as `python -m demfat run` in a fresh process after one
 warm-up run of the d = 4 mm case (numba caches warm). Printed per size: process wall time and
 peak RSS, the split reported by the run (build, solver set-up = assembly + factorisation,
 fatigue loop, of which tip moves, output), steps, time per step between tip moves, and time
-per tip move. Rows are appended to a CSV (with the git revision) so that revisions can be
-compared with --table.
+per tip move; with --compliance also the wall time and peak RSS of `demfat compare
+compliance` on the run's result (every contact of the path broken again with exact solves).
+Rows are appended to a CSV (with the git revision) so that revisions can be compared with
+--table. The 1M-particle case needs about 5 GiB: run it alone on a shared machine.
 
-    python benchmarks/scale.py [--sizes 4 2 1 0.5 0.25] [--csv benchmarks/scale.csv]
-    python benchmarks/scale.py --table        # the CSV, one column per revision
+    python benchmarks/scale.py [--sizes 4 2 1 0.5 0.25 0.125] [--compliance] [--csv FILE]
+    python benchmarks/scale.py --table [--revisions OLD NEW]   # Markdown, side by side
 """
 
 import argparse
@@ -32,7 +34,8 @@ sys.path.insert(0, str(ROOT))
 from demfat.paper import plate_case  # noqa: E402
 
 FIELDS = ["revision", "date", "d_mm", "particles", "steps", "tip_moves", "wall_s", "peak_MiB",
-          "build_s", "setup_s", "loop_s", "tip_move_s", "output_s", "step_us", "per_move_ms"]
+          "build_s", "setup_s", "loop_s", "tip_move_s", "output_s", "step_us", "per_move_ms",
+          "compliance_s", "compliance_MiB"]
 SPLIT = re.compile(r"build ([\d.]+) s, solver set-up ([\d.]+) s, loop ([\d.]+) s \(([\d.]+) s "
                    r"in tip moves\), output ([\d.]+) s")
 
@@ -49,7 +52,11 @@ def case_file(folder, d_mm):
 
 def run(case, out):
     """Process wall time (s), peak RSS (MiB) and the run's own summary text."""
-    cmd = [sys.executable, "-m", "demfat", "run", str(case), "-o", str(out), "--force"]
+    return timed([sys.executable, "-m", "demfat", "run", str(case), "-o", str(out), "--force"])
+
+
+def timed(cmd):
+    """Wall time (s), peak RSS (MiB) and standard output of one process."""
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -60,9 +67,14 @@ def run(case, out):
     return wall, usage.ru_maxrss / 1024, text
 
 
-def measure(folder, d_mm, revision):
+def measure(folder, d_mm, revision, compliance=False):
     case = case_file(folder, d_mm)
     wall, mem, text = run(case, Path(folder) / "out.h5")
+    c_wall = c_mem = ""
+    if compliance:
+        c_wall, c_mem, _ = timed([sys.executable, "-m", "demfat", "compare", "compliance",
+                                  str(Path(folder) / "out.h5")])
+        c_wall, c_mem = round(c_wall, 3), round(c_mem)
     split = [float(x) for x in SPLIT.search(text).groups()]
     build, setup, loop, moves, output = split
     steps = int(re.search(r"steps\s+(\d+)", text).group(1))
@@ -76,45 +88,77 @@ def measure(folder, d_mm, revision):
                 peak_MiB=round(mem), build_s=build, setup_s=setup, loop_s=loop,
                 tip_move_s=moves, output_s=output,
                 step_us=round(1e6 * (loop - moves) / steps, 2),
-                per_move_ms=round(1e3 * moves / max(n_moves, 1), 1))
+                per_move_ms=round(1e3 * moves / max(n_moves, 1), 1), compliance_s=c_wall,
+                compliance_MiB=c_mem)
 
 
-def table(path):
+COLUMNS = [("wall (s)", "wall_s", "{:.2f}"), ("peak RSS (MiB)", "peak_MiB", "{:,.0f}"),
+           ("set-up (s)", "setup_s", "{:.2f}"), ("per step (µs)", "step_us", "{:.1f}"),
+           ("per tip move (ms)", "per_move_ms", "{:.1f}"),
+           ("compare compliance (s)", "compliance_s", "{:.2f}")]
+
+
+def table(path, revisions=None):
+    """Markdown table: per size, each quantity for each revision side by side (the last row
+    of a revision and size counts)."""
     rows = list(csv.DictReader(open(path)))
-    revisions = list(dict.fromkeys(r["revision"] for r in rows))
-    sizes = sorted({float(r["d_mm"]) for r in rows}, reverse=True)
+    revisions = revisions or list(dict.fromkeys(r["revision"] for r in rows))[-2:]
+    sizes = sorted({float(r["d_mm"]) for r in rows if r["revision"] in revisions},
+                   reverse=True)
     last = {(r["revision"], float(r["d_mm"])): r for r in rows}
-    print(f"{'d mm':>6}" + "".join(f"{rev[:10]:>22}" for rev in revisions))
+    head = ["d (mm)", "particles"] + [f"{name} {rev[:7]}" for name, _, _ in COLUMNS
+                                      for rev in revisions]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
     for d in sizes:
-        cells = []
-        for rev in revisions:
-            r = last.get((rev, d))
-            cells.append(f"{float(r['wall_s']):8.2f} s {float(r['peak_MiB']):6.0f} MiB"
-                         if r else f"{'-':>22}")
-        print(f"{d:6g}" + "".join(f"{c:>22}" for c in cells))
+        got = [last.get((rev, d)) for rev in revisions]
+        n = next(int(r["particles"]) for r in got if r)
+        cells = [f"{d:g}", f"{n:,}"]
+        for _, key, fmt in COLUMNS:
+            for r in got:
+                cells.append(fmt.format(float(r[key])) if r and r.get(key) else "–")
+        print("| " + " | ".join(cells) + " |")
+
+
+def upgrade_csv(path):
+    """Create the CSV, or rewrite one with fewer columns under today's header."""
+    if path.exists():
+        with open(path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            if reader.fieldnames == FIELDS:
+                return
+            rows = list(reader)
+    else:
+        rows = []
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, FIELDS, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=float, nargs="*", default=[4, 2, 1, 0.5, 0.25])
+    parser.add_argument("--sizes", type=float, nargs="*", default=[4, 2, 1, 0.5, 0.25, 0.125])
+    parser.add_argument("--compliance", action="store_true",
+                        help="also time `demfat compare compliance` on each result")
+    parser.add_argument("--revisions", nargs="*", help="revisions for --table (default the "
+                        "last two in the CSV)")
     parser.add_argument("--csv", type=Path, default=ROOT / "benchmarks" / "scale.csv")
     parser.add_argument("--table", action="store_true", help="print the CSV by revision")
     args = parser.parse_args()
     if args.table:
-        return table(args.csv)
+        return table(args.csv, args.revisions)
     revision = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"],
                               capture_output=True, text=True).stdout.strip() or "unknown"
-    new = not args.csv.exists()
+    upgrade_csv(args.csv)
     with tempfile.TemporaryDirectory() as tmp, open(args.csv, "a", newline="") as fh:
         writer = csv.DictWriter(fh, FIELDS)
-        if new:
-            writer.writeheader()
         run(case_file(tmp, 4), Path(tmp) / "warm.h5")  # the numba caches of these runs
         print(f"{'d mm':>6}{'particles':>10}{'steps':>8}{'wall s':>8}{'MiB':>7}{'build':>7}"
               f"{'setup':>7}{'loop':>7}{'moves':>7}{'out':>6}{'us/step':>9}{'ms/move':>9}")
         results = []
         for d in args.sizes:
-            r = measure(tmp, d, revision)
+            r = measure(tmp, d, revision, args.compliance)
             results.append(r)
             writer.writerow(r)
             fh.flush()
