@@ -59,11 +59,11 @@ def _supernodes(factor, n):
 
 
 def _cholmod_factor(k0, order=None):
-    """(indptr, indices, data, diag, perm) of the unit lower L and D of K0 from CHOLMOD, with
-    perm[i] the factor row of dof i. The supernodes are read in place (``_supernodes``);
-    should their layout not be the expected one, through cvxopt's getfactor (a copy of the
-    factor, 16 bytes per entry more at the peak). Raises RuntimeError if K0 is not
-    positive definite."""
+    """(indptr, indices, data, diag, perm, factor) of the unit lower L and D of K0 from
+    CHOLMOD, with perm[i] the factor row of dof i and CHOLMOD's own factor. The supernodes
+    are read in place (``_supernodes``); should their layout not be the expected one,
+    through cvxopt's getfactor (a copy of the factor, 16 bytes per entry more at the peak;
+    the factor is then not kept). Raises RuntimeError if K0 is not positive definite."""
     import scipy.sparse as sp
     from cvxopt import cholmod, matrix, spmatrix
 
@@ -93,7 +93,7 @@ def _cholmod_factor(k0, order=None):
         *blocks, ordering = arrays
         perm[ordering] = np.arange(n)  # row k of the factor is dof ordering[k]
         indptr, indices, data, diag = unit_lower_from_supernodes(*blocks)
-        return indptr, indices, data, diag, perm
+        return indptr, indices, data, diag, perm, factor
     # P b for b = 0, 1, ..., n-1 is the ordering itself: row k of the factor is dof order[k].
     ordering = matrix(np.arange(n, dtype=float))
     cholmod.solve(factor, ordering, sys=7)
@@ -111,7 +111,7 @@ def _cholmod_factor(k0, order=None):
     rows = np.empty(len(indices), np.int32 if n < 2**31 else np.int64)
     diag, count = unit_lower_from_cholesky(indptr, indices, data, rows)
     del indices
-    return indptr, rows[:count], data[:count], diag, perm  # views: no second copy
+    return indptr, rows[:count], data[:count], diag, perm, None  # views: no second copy
 
 
 def _cholmod_available():
@@ -139,9 +139,9 @@ class SparseFactor:
         n = k0.shape[0]
         backend = self.backend or ("cholmod" if _cholmod_available() else "superlu")
         self.backend_used = backend
-        self.lu = None
+        self.lu = self._cholmod = None
         if backend == "cholmod":
-            *self._l, self._udiag, perm = _cholmod_factor(k0, order)
+            *self._l, self._udiag, perm, self._cholmod = _cholmod_factor(k0, order)
             self._perm_r = self._perm_c = perm
         else:
             import scipy.sparse.linalg as spla
@@ -174,9 +174,18 @@ class SparseFactor:
         return len(self._l[1])
 
     def solve(self, b):
-        """K0^-1 b for b of shape (n,) or (n, m)."""
+        """K0^-1 b for b of shape (n,) or (n, m). The first solve after a CHOLMOD
+        factorisation runs on CHOLMOD's supernodes (dense blocks, BLAS), which are then
+        released; later ones on L."""
         if self.lu is not None:
             return self.lu.solve(b)
+        if self._cholmod is not None:
+            from cvxopt import cholmod, matrix
+
+            x = matrix(np.asarray(b, float).reshape(len(b), -1))
+            cholmod.solve(self._cholmod, x)
+            self._cholmod = None
+            return np.asarray(x).reshape(b.shape)
         y = np.zeros(b.shape)
         y[self._perm_r] = b
         y = np.ascontiguousarray(y.reshape(len(y), -1).T)
