@@ -248,12 +248,14 @@ def unit_lower_from_cholesky(indptr, indices, data, rows):
 
 @njit(**JIT)
 def unit_lower_from_supernodes(first, row_start, value_start, rows, values):
-    """The unit lower L and D of a supernodal Cholesky factor C (CHOLMOD's layout, L L^T):
-    supernode k holds columns first[k] .. first[k+1]-1, whose rows are
-    rows[row_start[k]:row_start[k+1]] (its own columns first) and whose values are a dense
-    column-major block at values[value_start[k]:] with one column per factor column.
-    Returns CSC (indptr int64, indices int32, data) of L = C diag(C)^-1 without C's exact
-    zeros (the padding of supernodes outside the factor's true pattern) and D = diag(C)^2."""
+    """The unit lower L and D of a supernodal Cholesky factor C (CHOLMOD's layout, L L^T),
+    written over C's own values: supernode k holds columns first[k] .. first[k+1]-1, whose
+    rows are rows[row_start[k]:row_start[k+1]] (its own columns first) and whose values are
+    a dense column-major block at values[value_start[k]:] with one column per factor column.
+    L = C diag(C)^-1 without C's exact zeros (the padding of supernodes outside the factor's
+    true pattern) is compacted to the front of ``values``: each entry moves to a position
+    at or before its own, after it has been read. Returns CSC indptr (int64) and indices
+    (int32) of L, D = diag(C)^2 and the count of entries (L's data is values[:count])."""
     n = first[len(first) - 1]
     counts = np.zeros(n + 1, np.int64)
     for k in range(len(first) - 1):
@@ -267,7 +269,6 @@ def unit_lower_from_supernodes(first, row_start, value_start, rows, values):
             counts[first[k] + c + 1] = kept
     indptr = np.cumsum(counts)
     indices = np.empty(indptr[n], np.int32)
-    data = np.empty(indptr[n])
     d2 = np.empty(n)
     for k in range(len(first) - 1):
         height = row_start[k + 1] - row_start[k]
@@ -278,11 +279,11 @@ def unit_lower_from_supernodes(first, row_start, value_start, rows, values):
             d2[j] = d * d
             q = indptr[j]
             indices[q] = j
-            data[q] = 1.0
+            values[q] = 1.0
             for r in range(c + 1, height):
                 v = values[base + r]
                 if v != 0.0:
                     q += 1
                     indices[q] = rows[row_start[k] + r]
-                    data[q] = v / d
-    return indptr, indices, data, d2
+                    values[q] = v / d
+    return indptr, indices, d2, indptr[n]

@@ -59,11 +59,12 @@ def _supernodes(factor, n):
 
 
 def _cholmod_factor(k0, order=None):
-    """(indptr, indices, data, diag, perm, factor) of the unit lower L and D of K0 from
-    CHOLMOD, with perm[i] the factor row of dof i and CHOLMOD's own factor. The supernodes
-    are read in place (``_supernodes``); should their layout not be the expected one,
-    through cvxopt's getfactor (a copy of the factor, 16 bytes per entry more at the peak;
-    the factor is then not kept). Raises RuntimeError if K0 is not positive definite."""
+    """(lower, perm, factor, supernodes) of K0 from CHOLMOD: perm[i] is the factor row of
+    dof i. Where the supernodes can be read in place (``_supernodes``), lower is None and
+    CHOLMOD's factor is returned with its supernodal arrays, to be rewritten in place later
+    (``SparseFactor._rewrite``); otherwise lower = (indptr, indices, data, diag) of the unit
+    L and D, copied out through cvxopt's getfactor (16 bytes per entry more at the peak),
+    and the factor is not kept. Raises RuntimeError if K0 is not positive definite."""
     import scipy.sparse as sp
     from cvxopt import cholmod, matrix, spmatrix
 
@@ -92,8 +93,7 @@ def _cholmod_factor(k0, order=None):
     if arrays is not None:
         *blocks, ordering = arrays
         perm[ordering] = np.arange(n)  # row k of the factor is dof ordering[k]
-        indptr, indices, data, diag = unit_lower_from_supernodes(*blocks)
-        return indptr, indices, data, diag, perm, factor
+        return None, perm, factor, blocks
     # P b for b = 0, 1, ..., n-1 is the ordering itself: row k of the factor is dof order[k].
     ordering = matrix(np.arange(n, dtype=float))
     cholmod.solve(factor, ordering, sys=7)
@@ -111,7 +111,7 @@ def _cholmod_factor(k0, order=None):
     rows = np.empty(len(indices), np.int32 if n < 2**31 else np.int64)
     diag, count = unit_lower_from_cholesky(indptr, indices, data, rows)
     del indices
-    return indptr, rows[:count], data[:count], diag, perm, None  # views: no second copy
+    return (indptr, rows[:count], data[:count], diag), perm, None, None  # views, no copy
 
 
 def _cholmod_available():
@@ -139,9 +139,11 @@ class SparseFactor:
         n = k0.shape[0]
         backend = self.backend or ("cholmod" if _cholmod_available() else "superlu")
         self.backend_used = backend
-        self.lu = self._cholmod = None
+        self.lu = self._lower = None
         if backend == "cholmod":
-            *self._l, self._udiag, perm, self._cholmod = _cholmod_factor(k0, order)
+            lower, perm, self._cholmod, self._supernodes = _cholmod_factor(k0, order)
+            if lower is not None:
+                *self._lower, self._diag = lower
             self._perm_r = self._perm_c = perm
         else:
             import scipy.sparse.linalg as spla
@@ -149,11 +151,11 @@ class SparseFactor:
             self.lu = spla.splu(k0, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                                 options=dict(SymmetricMode=True))
             lower = self.lu.L
-            self._l = (lower.indptr, lower.indices, lower.data)
+            self._lower = (lower.indptr, lower.indices, lower.data)
             del lower
             self._perm_r = self.lu.perm_r.astype(np.int64)
             self._perm_c = self.lu.perm_c.astype(np.int64)
-            self._udiag = self.lu.U.diagonal()
+            self._diag = self.lu.U.diagonal()
         self._symmetric = bool(np.array_equal(self._perm_r, self._perm_c))
         # The elimination tree of the ordered K0 bounds every reach (of L, and of U^T, whose
         # pattern is L's under diagonal pivoting).
@@ -166,7 +168,29 @@ class SparseFactor:
         self._work = np.zeros(n)
         self._work2 = np.zeros((n, 2))
         self._mark = np.zeros(n, np.bool_)
-        self._stack = np.empty(n, np.int64)
+        self._stack = np.empty(n, np.int32)  # the reach: indices of V and W
+
+    @property
+    def _l(self):
+        """(indptr, indices, data) of the unit lower L in CSC."""
+        if self._lower is None:
+            self._rewrite()
+        return self._lower
+
+    @property
+    def _udiag(self):
+        """D of K0 = P^T L D L^T P."""
+        if self._lower is None:
+            self._rewrite()
+        return self._diag
+
+    def _rewrite(self):
+        """CHOLMOD's supernodes rewritten in place as the unit L (``data`` is the front of
+        CHOLMOD's own value array, which is why the factor is kept; it is no longer a valid
+        CHOLMOD factor) and D. Done at the first restricted solve, after the first solve."""
+        indptr, indices, self._diag, count = unit_lower_from_supernodes(*self._supernodes)
+        self._lower = (indptr, indices, self._supernodes[-1][:count])
+        self._supernodes = None
 
     @property
     def nnz(self) -> int:
@@ -174,17 +198,15 @@ class SparseFactor:
         return len(self._l[1])
 
     def solve(self, b):
-        """K0^-1 b for b of shape (n,) or (n, m). The first solve after a CHOLMOD
-        factorisation runs on CHOLMOD's supernodes (dense blocks, BLAS), which are then
-        released; later ones on L."""
+        """K0^-1 b for b of shape (n,) or (n, m). Until the factor is rewritten as L (the
+        first restricted solve) on CHOLMOD's supernodes: dense blocks, BLAS."""
         if self.lu is not None:
             return self.lu.solve(b)
-        if self._cholmod is not None:
+        if self._lower is None:
             from cvxopt import cholmod, matrix
 
             x = matrix(np.asarray(b, float).reshape(len(b), -1))
             cholmod.solve(self._cholmod, x)
-            self._cholmod = None
             return np.asarray(x).reshape(b.shape)
         y = np.zeros(b.shape)
         y[self._perm_r] = b
