@@ -144,12 +144,15 @@ def main():
     parser.add_argument("--revisions", nargs="*", help="revisions for --table (default the "
                         "last two in the CSV)")
     parser.add_argument("--csv", type=Path, default=ROOT / "benchmarks" / "scale.csv")
+    parser.add_argument("--revision", help="label of the rows (default: git describe of this "
+                        "tree; set it when PYTHONPATH points the runs at another checkout)")
     parser.add_argument("--table", action="store_true", help="print the CSV by revision")
     args = parser.parse_args()
     if args.table:
         return table(args.csv, args.revisions)
-    revision = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"],
-                              capture_output=True, text=True).stdout.strip() or "unknown"
+    revision = args.revision or subprocess.run(
+        ["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,
+        text=True).stdout.strip() or "unknown"
     upgrade_csv(args.csv)
     with tempfile.TemporaryDirectory() as tmp, open(args.csv, "a", newline="") as fh:
         writer = csv.DictWriter(fh, FIELDS)

@@ -198,3 +198,23 @@ def test_supernodes_read_in_place_equal_getfactor(plate_factory, monkeypatch):
     for a, b in zip(in_place._l, copied._l):
         assert np.array_equal(a, b)
     assert np.array_equal(in_place._udiag, copied._udiag)
+
+
+def test_nested_dissection_order_changes_nothing_but_the_factor(plate_factory, monkeypatch):
+    """METIS's order offered to CHOLMOD (forced on the small plate) is a permutation of the
+    particles and leaves the equilibrium as it was."""
+    pytest.importorskip("pymetis")
+    from demfat.solvers import factor as factor_module
+
+    sp_ = plate_factory(4e-3)
+    plain = ImplicitSolver.for_specimen(sp_)
+    monkeypatch.setattr(factor_module, "DISSECTION_MIN", 0)
+    order = factor_module.nested_dissection(sp_.packing.n_particles, sp_.packing.contacts)
+    assert np.array_equal(np.sort(order), np.arange(sp_.packing.n_particles))
+    dissected = ImplicitSolver.for_specimen(sp_)
+    for solver in (plain, dissected):
+        solver.set_damage(sp_.crack_lines[:, 3], 1.0)
+        solver.commit()
+    want = plain.displacement()
+    np.testing.assert_allclose(dissected.displacement(), want, rtol=0,
+                               atol=1e-12 * np.abs(want).max())
