@@ -44,25 +44,36 @@ RESIDUAL_MAX = 1e-6
 
 
 class _SparseColumns:
-    """A growing list of sparse vectors, concatenated for ``sparse_dots``."""
+    """A growing list of sparse vectors, packed for ``sparse_dots`` in buffers that double
+    when full (appending costs the new entries, not a copy of all earlier ones)."""
 
     def __init__(self):
-        self._idx, self._val = [], []
-        self.offsets = np.zeros(1, np.int64)
-        self.indices = np.empty(0, np.int64)
-        self.values = np.empty(0)
+        self._offsets = np.zeros(1, np.int64)
+        self._indices = np.empty(0, np.int32)
+        self._values = np.empty(0)
+        self._count = 0  # vectors
+        self._size = 0  # entries
 
     def extend(self, vectors):
         if not vectors:
             return
-        self._idx += [v[0] for v in vectors]
-        self._val += [v[1] for v in vectors]
-        self.indices = np.concatenate(self._idx)
-        self.values = np.concatenate(self._val)
-        self.offsets = np.concatenate([[0], np.cumsum([len(i) for i in self._idx])])
+        need = self._size + sum(len(v[0]) for v in vectors)
+        if need > len(self._values):
+            room = max(need, 2 * len(self._values))
+            self._indices = np.resize(self._indices, room)
+            self._values = np.resize(self._values, room)
+        if self._count + len(vectors) + 1 > len(self._offsets):
+            self._offsets = np.resize(self._offsets, 2 * (self._count + len(vectors)) + 1)
+        for idx, val in vectors:
+            end = self._size + len(idx)
+            self._indices[self._size:end] = idx
+            self._values[self._size:end] = val
+            self._size = end
+            self._count += 1
+            self._offsets[self._count] = end
 
     def dots(self, dense):
-        return sparse_dots(self.offsets, self.indices, self.values, dense)
+        return sparse_dots(self._offsets[:self._count + 1], self._indices, self._values, dense)
 
 
 class ImplicitSolver:
