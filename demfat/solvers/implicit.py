@@ -43,6 +43,27 @@ RCOND_MIN = 1e-12
 RESIDUAL_MAX = 1e-6
 
 
+#: Contacts assembled at a time: the triplets (36 per contact, 24 bytes each) of one chunk
+#: stay small against the assembled matrix.
+ASSEMBLY_CHUNK = 65_536
+
+
+def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
+    """K(damage) on the free dofs (CSC, n x n; ``reduced`` maps a full dof to its free one,
+    n for a constrained one), summed chunk by chunk of contacts so that the triplets never
+    exist for all contacts at once."""
+    k = sp.csc_matrix((n, n))
+    for start in range(0, packing.n_contacts, ASSEMBLY_CHUNK):
+        part = slice(start, start + ASSEMBLY_CHUNK)
+        rows, cols, vals = stiffness_triplets(packing.contacts[part], packing.normals[part],
+                                              packing.arms[part], packing.radii, kn[part],
+                                              ks[part], damage[part])
+        rows, cols = reduced[rows], reduced[cols]
+        keep = (rows < n) & (cols < n)  # constrained dofs map to n
+        k = k + sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
+    return k
+
+
 class _SparseColumns:
     """A growing list of sparse vectors, packed for ``sparse_dots`` in buffers that double
     when full (appending costs the new entries, not a copy of all earlier ones)."""
@@ -104,12 +125,7 @@ class ImplicitSolver:
 
         self._d0 = np.array(damage, float)
         self._d = self._d0.copy()
-        rows, cols, vals = stiffness_triplets(packing.contacts, packing.normals, packing.arms,
-                                              radii, self._kn, self._ks, self._d0)
-        rows, cols = self._reduced[rows], self._reduced[cols]
-        keep = (rows < n) & (cols < n)  # constrained dofs map to n
-        k0 = sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
-        del rows, cols, vals, keep
+        k0 = _reduced_stiffness(packing, self._kn, self._ks, self._d0, self._reduced, n)
         order = nested_dissection(n_p, packing.contacts)
         if order is not None:  # particles to reduced dofs, constrained ones dropped
             order = self._reduced[3 * order[:, None] + np.arange(3)].ravel()
