@@ -154,7 +154,7 @@ def test_factorisation_out_of_memory_is_one_line_exit_1(tmp_path, monkeypatch):
     """SuperLU's MemoryError: one line naming the memory, exit 1, result marked failed."""
     from demfat.solvers import implicit
 
-    def no_memory(self, k0):
+    def no_memory(self, k0, order=None):
         raise MemoryError
 
     from typer.testing import CliRunner
