@@ -5,19 +5,26 @@ import pytest
 import scipy.sparse as sp
 
 from conftest import crack_line
-from demfat.linalg import sparse_triangular_solve
+from demfat.linalg import elimination_tree, sparse_triangular_solve
 from demfat.solvers.implicit import ImplicitSolver, SparseFactor
 
 
+def _cholesky_pattern(rng, n, density):
+    """The Cholesky factor T of a random sparse SPD matrix A (dense, zeros dropped) and the
+    elimination tree of A."""
+    a = sp.random(n, n, density=density, random_state=rng).toarray()
+    a = sp.csc_matrix(a + a.T + n * np.eye(n))
+    t = sp.csc_matrix(np.linalg.cholesky(a.toarray()))
+    return t, elimination_tree(a.indptr, a.indices)
+
+
 def test_sparse_triangular_solve_matches_dense():
-    """X = T^-1 B for a random sparse lower-triangular T and two right-hand sides on the same
-    3 rows: the reach-limited solve equals the dense solve, with or without a unit diagonal;
-    scratch comes back clean."""
+    """X = T^-1 B for a random sparse lower-triangular T (a Cholesky pattern) and two
+    right-hand sides on the same 3 rows: the solve restricted to the elimination-tree paths
+    equals the dense solve, with or without a unit diagonal; scratch comes back clean."""
     rng = np.random.default_rng(1)
     n = 60
-    t = sp.random(n, n, density=0.08, random_state=rng, format="csc")
-    t = sp.tril(t, -1).tocsc() + sp.diags(rng.uniform(1, 2, n))
-    t = t.tocsc()
+    t, parent = _cholesky_pattern(rng, n, 0.03)
     work, mark, stack = np.zeros((n, 2)), np.zeros(n, np.bool_), np.empty(n, np.int64)
     b_idx = np.array([5, 17, 40])
     b_val = np.array([[1.0, 0.3], [-2.0, 0.0], [0.5, -1.5]])
@@ -28,19 +35,24 @@ def test_sparse_triangular_solve_matches_dense():
         if unit:
             np.fill_diagonal(dense, 1.0)
         idx, val = sparse_triangular_solve(t.indptr, t.indices, t.data, t.diagonal(), unit,
-                                           b_idx, b_val, work, mark, stack)
+                                           parent, b_idx, b_val, work, mark, stack)
         x = np.zeros((n, 2))
         x[idx] = val
         np.testing.assert_allclose(x, np.linalg.solve(dense, b), rtol=1e-12, atol=1e-14)
-        assert np.all(np.diff(idx) > 0) and idx[0] == 5
+        assert np.all(np.diff(idx) > 0) and idx[0] == 5 and len(idx) < n
         assert not work.any() and not mark.any()
 
 
-@pytest.mark.parametrize("symmetric", [True, False])
-def test_bilinear_forms_of_contact_vectors(plate_factory, symmetric):
+ROUTES = [("cholmod", True), ("superlu", True), ("superlu", False)]
+
+
+@pytest.mark.parametrize("backend, symmetric", ROUTES)
+def test_bilinear_forms_of_contact_vectors(plate_factory, monkeypatch, backend, symmetric):
     """u^T K0^-1 v from the sparse factors (W_u . V_v) equals the full solve, for contact
-    vectors of the cracked d = 4 mm plate; both the LDL^T route and the U^T route."""
+    vectors of the cracked d = 4 mm plate; the LDL^T route of either factorisation and
+    SuperLU's U^T route."""
     sp_ = plate_factory(4e-3)
+    monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
     factor = solver._k0
     assert isinstance(factor, SparseFactor) and factor._symmetric
@@ -63,8 +75,8 @@ def test_bilinear_forms_of_contact_vectors(plate_factory, symmetric):
             assert abs(w_dense[vv[0]] @ vv[1] - exact) <= 1e-12 * abs(exact) + 1e-24
 
 
-@pytest.mark.parametrize("symmetric", [True, False])
-def test_full_field_equals_direct_solve(plate_factory, symmetric):
+@pytest.mark.parametrize("backend, symmetric", ROUTES)
+def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, symmetric):
     """After two commits (broken contacts in the base) and with two partly damaged tips
     active, the displacement field equals a direct sparse solve of K(D) f, through the
     half-solve from the sparse factors (symmetric pivoting) and through the full solve."""
@@ -73,7 +85,9 @@ def test_full_field_equals_direct_solve(plate_factory, symmetric):
     from demfat.contact import stiffness_triplets
 
     sp_ = plate_factory(4e-3)
+    monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
+    assert solver._k0.backend_used == backend
     solver._k0._symmetric = symmetric
     line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
     solver.set_damage(line[:, 3], 1.0)
@@ -111,8 +125,9 @@ def test_restricted_back_substitution_equals_full():
 
     rng = np.random.default_rng(3)
     n = 300
-    dense = np.tril(rng.random((n, n)) < 0.02, -1) * rng.normal(size=(n, n)) + np.eye(n)
-    lower = sp.csc_matrix(dense)
+    lower, parent = _cholesky_pattern(rng, n, 0.004)
+    lower = (lower @ sp.diags(1.0 / lower.diagonal())).tocsc()  # unit diagonal
+    dense = lower.toarray()
     y = rng.normal(size=n)
     full = y.copy()
     unit_lower_transpose_solve(lower.indptr, lower.indices, lower.data, full)
@@ -121,8 +136,86 @@ def test_restricted_back_substitution_equals_full():
     y_work = y.copy()
     for targets in ([5, 77, 200, 299, 5], [76, 5, 0]):  # the second reuses the first's reach
         targets = np.array(targets, np.int64)
-        got = unit_lower_transpose_solve_at(lower.indptr, lower.indices, lower.data, y_work,
-                                            known, targets, stack)
-        assert np.array_equal(got, full[targets])
+        got = unit_lower_transpose_solve_at(lower.indptr, lower.indices, lower.data, parent,
+                                            y_work, known, targets, stack)
+        np.testing.assert_allclose(got, full[targets], rtol=1e-13, atol=1e-13)
     assert known.sum() < n  # only the reach was computed
-    assert np.array_equal(y_work[known], full[known])
+    np.testing.assert_allclose(y_work[known], full[known], rtol=1e-13, atol=1e-13)
+
+
+def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory):
+    """CHOLMOD's Cholesky rewritten as unit L and D (exact zeros dropped, int32 rows):
+    P K0 P^T = L D L^T to round-off, and the full solve has a round-off residual. CHOLMOD is
+    the default factorisation (cvxopt is a dependency)."""
+    sp_ = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp_)
+    factor = solver._k0
+    assert factor.backend_used == "cholmod" and factor._symmetric
+    indptr, indices, data = factor._l
+    assert indices.dtype == np.int32 and np.all(data != 0.0)
+    n = len(indptr) - 1
+    lower = sp.csc_matrix((data, indices, indptr), shape=(n, n))
+    assert np.all(lower.diagonal() == 1.0) and sp.triu(lower, 1).nnz == 0
+    assert np.all(factor._parent[:-1] > np.arange(n - 1))  # one tree: only the last is a root
+    # Every stored L_ij is on the elimination-tree path of j (what the restricted solves
+    # rely on): climbing from j by parents meets each row i of column j in increasing order.
+    parent = factor._parent
+    for j in range(n):
+        rows = np.sort(indices[indptr[j]:indptr[j + 1]])
+        node = j
+        for i in rows[rows > j]:
+            while node < i:
+                node = parent[node]
+                assert node >= 0
+            assert node == i
+    p = sp_.packing
+    from demfat.contact import stiffness_triplets
+
+    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
+                                          sp_.ks, sp_.damage0)
+    reduced = solver._reduced
+    rows, cols = reduced[rows], reduced[cols]
+    keep = (rows < n) & (cols < n)
+    k0 = sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
+    order = np.argsort(factor._perm_r)  # factor row k is dof order[k]
+    permuted = k0[order][:, order].toarray()
+    ldlt = (lower @ sp.diags(factor._udiag) @ lower.T).toarray()
+    np.testing.assert_allclose(ldlt, permuted, rtol=0, atol=1e-12 * np.abs(permuted).max())
+    b = np.random.default_rng(0).normal(size=(n, 2))
+    x = factor.solve(b)
+    assert np.linalg.norm(k0 @ x - b) <= 1e-12 * np.linalg.norm(k0 @ np.abs(x))
+
+
+def test_supernodes_read_in_place_equal_getfactor(plate_factory, monkeypatch):
+    """The factor read from CHOLMOD's supernodes in place is the one cvxopt's getfactor
+    copies out: same ordering, same L and D entry for entry."""
+    from demfat.solvers import factor as factor_module
+
+    sp_ = plate_factory(4e-3)
+    in_place = ImplicitSolver.for_specimen(sp_)._k0
+    monkeypatch.setattr(factor_module, "_supernodes", lambda factor, n: None)
+    copied = ImplicitSolver.for_specimen(sp_)._k0
+    assert np.array_equal(in_place._perm_r, copied._perm_r)
+    for a, b in zip(in_place._l, copied._l):
+        assert np.array_equal(a, b)
+    assert np.array_equal(in_place._udiag, copied._udiag)
+
+
+def test_nested_dissection_order_changes_nothing_but_the_factor(plate_factory, monkeypatch):
+    """METIS's order offered to CHOLMOD (forced on the small plate) is a permutation of the
+    particles and leaves the equilibrium as it was."""
+    pytest.importorskip("pymetis")
+    from demfat.solvers import factor as factor_module
+
+    sp_ = plate_factory(4e-3)
+    plain = ImplicitSolver.for_specimen(sp_)
+    monkeypatch.setattr(factor_module, "DISSECTION_MIN", 0)
+    order = factor_module.nested_dissection(sp_.packing.n_particles, sp_.packing.contacts)
+    assert np.array_equal(np.sort(order), np.arange(sp_.packing.n_particles))
+    dissected = ImplicitSolver.for_specimen(sp_)
+    for solver in (plain, dissected):
+        solver.set_damage(sp_.crack_lines[:, 3], 1.0)
+        solver.commit()
+    want = plain.displacement()
+    np.testing.assert_allclose(dissected.displacement(), want, rtol=0,
+                               atol=1e-12 * np.abs(want).max())

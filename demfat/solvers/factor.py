@@ -1,0 +1,298 @@
+"""The implicit solver's factorisation K0 = P^T L D L^T P, and solves restricted to a reach.
+
+The stiffness is symmetric positive definite once the constraints are removed, so a Cholesky
+factorisation stores half of an LU. CHOLMOD's supernodal Cholesky (Chen, Davis, Hager &
+Rajamanickam 2008, through cvxopt) computes P K0 P^T = C C^T with its own fill-reducing
+ordering; it is rewritten once as a unit lower L = C diag(C)^-1 and D = diag(C)^2 in CSC
+arrays (float64 values, int32 row indices, the exact zeros of supernodal padding dropped),
+on which the solver's own sparse triangular solves run (``demfat.linalg``). Where cvxopt is
+not installed, SuperLU (scipy) in symmetric mode gives the same L D L^T to round-off.
+"""
+
+import ctypes
+
+import numpy as np
+
+from demfat.linalg import (elimination_tree, sparse_triangular_solve,
+                           unit_lower_from_cholesky, unit_lower_from_supernodes,
+                           unit_lower_solve, unit_lower_transpose_solve,
+                           unit_lower_transpose_solve_at)
+
+
+class _CholmodFactor(ctypes.Structure):
+    """CHOLMOD's cholmod_factor (cholmod.h, unchanged from CHOLMOD 1 to 5)."""
+
+    _fields_ = [(name, ctypes.c_size_t) for name in ("n", "minor")] + [
+        (name, ctypes.c_void_p) for name in ("Perm", "ColCount", "IPerm")] + [
+        ("nzmax", ctypes.c_size_t)] + [
+        (name, ctypes.c_void_p) for name in ("p", "i", "x", "z", "nz", "next", "prev")] + [
+        (name, ctypes.c_size_t) for name in ("nsuper", "ssize", "xsize", "maxcsize",
+                                             "maxesize")] + [
+        (name, ctypes.c_void_p) for name in ("super", "pi", "px", "s")] + [
+        (name, ctypes.c_int) for name in ("ordering", "is_ll", "is_super", "is_monotonic",
+                                          "itype", "xtype", "dtype", "useGPU")]
+
+
+def _supernodes(factor, n):
+    """Views (no copy) of the supernodal arrays of a cvxopt CHOLMOD factor: first column,
+    row start, value start per supernode, rows, values and the ordering; None unless it is
+    a real double supernodal L L^T with 64-bit indices of order n (what is checked of the
+    layout before any array is read)."""
+    capsule_name = ctypes.pythonapi.PyCapsule_GetName
+    capsule_name.restype, capsule_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    pointer = ctypes.pythonapi.PyCapsule_GetPointer
+    pointer.restype, pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
+    name = capsule_name(factor)
+    if name != b"CHOLMOD FACTOR D L":
+        return None
+    f = _CholmodFactor.from_address(pointer(factor, name))
+    if (f.n, f.minor, f.is_ll, f.is_super, f.itype, f.xtype, f.dtype) != (n, n, 1, 1, 2, 1, 0):
+        return None
+
+    def view(address, length, kind):
+        return np.ctypeslib.as_array(ctypes.cast(address, ctypes.POINTER(kind)), (length,))
+
+    m = f.nsuper + 1
+    return (view(f.super, m, ctypes.c_int64), view(f.pi, m, ctypes.c_int64),
+            view(f.px, m, ctypes.c_int64), view(f.s, f.ssize, ctypes.c_int64),
+            view(f.x, f.xsize, ctypes.c_double), view(f.Perm, n, ctypes.c_int64))
+
+
+def _cholmod_factor(k0, order=None):
+    """(lower, perm, factor, supernodes) of K0 from CHOLMOD: perm[i] is the factor row of
+    dof i. Where the supernodes can be read in place (``_supernodes``), lower is None and
+    CHOLMOD's factor is returned with its supernodal arrays, to be rewritten in place later
+    (``SparseFactor._rewrite``); otherwise lower = (indptr, indices, data, diag) of the unit
+    L and D, copied out through cvxopt's getfactor (16 bytes per entry more at the peak),
+    and the factor is not kept. Raises RuntimeError if K0 is not positive definite."""
+    import scipy.sparse as sp
+    from cvxopt import cholmod, matrix, spmatrix
+
+    n = k0.shape[0]
+    low = sp.tril(k0, format="coo")
+    a = spmatrix(low.data, low.row.astype(np.int64), low.col.astype(np.int64), (n, n))
+    del low
+    options = dict(cholmod.options)
+    cholmod.options.clear()
+    cholmod.options.update(supernodal=2)  # supernodal L L^T
+    try:
+        if order is None:
+            factor = cholmod.symbolic(a, uplo="L")
+        else:
+            given = matrix(np.asarray(order, np.int64).tolist(), tc="i")
+            factor = cholmod.symbolic(a, p=given, uplo="L")
+        cholmod.numeric(a, factor)
+    except ArithmeticError as exc:
+        raise RuntimeError(f"not positive definite (CHOLMOD, column {exc})") from None
+    finally:
+        cholmod.options.clear()
+        cholmod.options.update(options)
+    del a
+    perm = np.empty(n, np.int64)
+    arrays = _supernodes(factor, n)
+    if arrays is not None:
+        *blocks, ordering = arrays
+        perm[ordering] = np.arange(n)  # row k of the factor is dof ordering[k]
+        return None, perm, factor, blocks
+    # P b for b = 0, 1, ..., n-1 is the ordering itself: row k of the factor is dof order[k].
+    ordering = matrix(np.arange(n, dtype=float))
+    cholmod.solve(factor, ordering, sys=7)
+    perm[np.asarray(ordering, float).ravel().astype(np.int64)] = np.arange(n)
+    del ordering
+    lower = cholmod.getfactor(factor)
+    del factor
+    indptr, indices, data = lower.CCS
+    del lower
+    indptr = np.asarray(indptr, np.int64).ravel()
+    data = np.asarray(data).ravel()
+    indices = np.asarray(indices).ravel()
+    if not np.array_equal(indices[indptr[:-1]], np.arange(n)):
+        raise RuntimeError("CHOLMOD factor without a leading diagonal")
+    rows = np.empty(len(indices), np.int32 if n < 2**31 else np.int64)
+    diag, count = unit_lower_from_cholesky(indptr, indices, data, rows)
+    del indices
+    return (indptr, rows[:count], data[:count], diag), perm, None, None  # views, no copy
+
+
+def _cholmod_available():
+    try:
+        import cvxopt.cholmod  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class SparseFactor:
+    """K0 = Pr^T L U Pc^T with full solves and sparse solves of local vectors.
+
+    With symmetric pivoting (Pc = Pr^T: CHOLMOD always, SuperLU's symmetric mode on an SPD
+    matrix) U = D L^T and u^T K0^-1 v = (L^-1 Pr u)^T D^-1 (L^-1 Pr v): one sparse solve per
+    vector. Otherwise (SuperLU only) the second factor is a sparse solve with U^T.
+    """
+
+    #: "cholmod", "superlu", or None for CHOLMOD where cvxopt is installed.
+    backend = None
+
+    def __init__(self, k0, order=None):
+        """Factorise ``k0`` (CSC); ``order``, an elimination order of its rows (first to
+        last), is offered to CHOLMOD against its own (``nested_dissection``)."""
+        n = k0.shape[0]
+        backend = self.backend or ("cholmod" if _cholmod_available() else "superlu")
+        self.backend_used = backend
+        self.lu = self._lower = None
+        if backend == "cholmod":
+            lower, perm, self._cholmod, self._supernodes = _cholmod_factor(k0, order)
+            if lower is not None:
+                *self._lower, self._diag = lower
+            self._perm_r = self._perm_c = perm
+        else:
+            import scipy.sparse.linalg as spla
+
+            self.lu = spla.splu(k0, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                options=dict(SymmetricMode=True))
+            lower = self.lu.L
+            self._lower = (lower.indptr, lower.indices, lower.data)
+            del lower
+            self._perm_r = self.lu.perm_r.astype(np.int64)
+            self._perm_c = self.lu.perm_c.astype(np.int64)
+            self._diag = self.lu.U.diagonal()
+        self._symmetric = bool(np.array_equal(self._perm_r, self._perm_c))
+        # The elimination tree of the ordered K0 bounds every reach (of L, and of U^T, whose
+        # pattern is L's under diagonal pivoting).
+        order = np.empty(n, np.int64)
+        order[self._perm_r] = np.arange(n)
+        ordered = k0[order][:, order].tocsc()
+        self._parent = elimination_tree(ordered.indptr, ordered.indices)
+        del ordered, order
+        self._ut = None
+        self._work = np.zeros(n)
+        self._work2 = np.zeros((n, 2))
+        self._mark = np.zeros(n, np.bool_)
+        self._stack = np.empty(n, np.int32)  # the reach: indices of V and W
+
+    @property
+    def _l(self):
+        """(indptr, indices, data) of the unit lower L in CSC."""
+        if self._lower is None:
+            self._rewrite()
+        return self._lower
+
+    @property
+    def _udiag(self):
+        """D of K0 = P^T L D L^T P."""
+        if self._lower is None:
+            self._rewrite()
+        return self._diag
+
+    def _rewrite(self):
+        """CHOLMOD's supernodes rewritten in place as the unit L (``data`` is the front of
+        CHOLMOD's own value array, which is why the factor is kept; it is no longer a valid
+        CHOLMOD factor) and D. Done at the first restricted solve, after the first solve."""
+        indptr, indices, self._diag, count = unit_lower_from_supernodes(*self._supernodes)
+        self._lower = (indptr, indices, self._supernodes[-1][:count])
+        self._supernodes = None
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of L (with its diagonal)."""
+        return len(self._l[1])
+
+    def solve(self, b):
+        """K0^-1 b for b of shape (n,) or (n, m). Until the factor is rewritten as L (the
+        first restricted solve) on CHOLMOD's supernodes: dense blocks, BLAS."""
+        if self.lu is not None:
+            return self.lu.solve(b)
+        if self._lower is None:
+            from cvxopt import cholmod, matrix
+
+            x = matrix(np.asarray(b, float).reshape(len(b), -1))
+            cholmod.solve(self._cholmod, x)
+            return np.asarray(x).reshape(b.shape)
+        y = np.zeros(b.shape)
+        y[self._perm_r] = b
+        y = np.ascontiguousarray(y.reshape(len(y), -1).T)
+        for col in y:
+            unit_lower_solve(*self._l, col)
+            col /= self._udiag
+            unit_lower_transpose_solve(*self._l, col)
+        return y.T[self._perm_c].reshape(b.shape)
+
+    def split(self, dofs, coef):
+        """Sparse factors of two local vectors u_r (``coef[:, r]`` at reduced ``dofs``, the same
+        rows): returns [(V, W)] per vector, each (indices, values), with V = L^-1 Pr u and
+        W = U^-T Pc^T u, so that u^T K0^-1 v = W_u . V_v. Both share one reach."""
+        idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._parent,
+                                         self._perm_r[dofs], coef, self._work2, self._mark,
+                                         self._stack)
+        if self._symmetric:
+            w = v / self._udiag[idx, None]
+            return [((idx, v[:, r].copy()), (idx, w[:, r].copy())) for r in range(2)]
+        if self._ut is None:
+            ut = self.lu.U.tocsr()  # the CSC arrays of U^T
+            self._ut = (ut.indptr, ut.indices, ut.data)
+        idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._parent,
+                                           self._perm_c[dofs], coef, self._work2, self._mark,
+                                           self._stack)
+        return [((idx, v[:, r].copy()), (idx_w, w[:, r].copy())) for r in range(2)]
+
+    def _forward(self, vectors, coefficients):
+        """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted)."""
+        y = np.zeros(len(self._work))
+        for (idx, val), c in zip(vectors, coefficients):
+            y[idx] += c * val  # indices are unique within one vector
+        y /= self._udiag
+        return y
+
+    def solve_split(self, vectors, coefficients):
+        """K0^-1 sum_k c_k u_k from the V factors of the u_k (symmetric pivoting only): the
+        forward half L^-1 Pr u is already known, so only D^-1 and the backward L^-T remain,
+        half the work of a full solve."""
+        y = self._forward(vectors, coefficients)
+        unit_lower_transpose_solve(*self._l, y)
+        return y[self._perm_c]
+
+    def partial_solve(self, vectors, coefficients):
+        """Start x = K0^-1 sum_k c_k u_k for evaluation at a few entries (``solve_at``):
+        the forward half from the V factors; nothing of the backward half yet."""
+        return self._forward(vectors, coefficients), np.zeros(len(self._work), np.bool_)
+
+    def solve_at(self, partial, dofs):
+        """Entries ``dofs`` of the x of ``partial``: the backward solve restricted to what
+        they depend on (a few thousand nodes of n), reusing what earlier calls computed."""
+        y, known = partial
+        return unit_lower_transpose_solve_at(*self._l, self._parent, y, known,
+                                             self._perm_c[dofs], self._stack)
+
+    def scatter(self, vector):
+        """``vector`` (indices, values) written into the dense scratch; returns it."""
+        self._work[vector[0]] = vector[1]
+        return self._work
+
+    def clear(self, vector):
+        self._work[vector[0]] = 0.0
+
+
+#: Below this many particles minimum degree alone is cheaper than ordering twice.
+DISSECTION_MIN = 50_000
+
+
+def nested_dissection(n_particles, contacts):
+    """Elimination order of the particles (first to last) by METIS's multilevel nested
+    dissection of the bond graph (Karypis & Kumar 1998, through pymetis), or None where
+    pymetis is not installed. A factor in this order keeps every elimination-tree path short
+    (about sqrt(n) separator nodes above any particle in 2D): on the 64k-particle plate it
+    halves the entries a restricted solve touches against CHOLMOD's minimum degree, and
+    fills 14 % less. CHOLMOD takes it only where it fills less than its own ordering."""
+    if n_particles < DISSECTION_MIN:
+        return None
+    try:
+        import pymetis
+    except ImportError:
+        return None
+    import scipy.sparse as sp
+
+    p, q = contacts[:, 0], contacts[:, 1]
+    graph = sp.csr_matrix((np.ones(2 * len(p), np.int8), (np.r_[p, q], np.r_[q, p])),
+                          shape=(n_particles, n_particles))
+    order, _ = pymetis.nested_dissection(pymetis.CSRAdjacency(graph.indptr, graph.indices))
+    return np.asarray(order, np.int64)
