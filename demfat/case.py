@@ -174,11 +174,12 @@ class SolverSpec:
                       choices=("implicit", "explicit"))
     density_scaling: bool = param("explicit: masses chosen so that a unit time step is stable",
                                   default=True, kind=bool)
-    damping: str = param("explicit: 'local' (PFC, coefficient alpha) or 'viscous' (the paper's "
-                         "c = 0.141 sqrt(k_n m))", default="local", kind=str,
-                         choices=("local", "viscous"))
+    damping: str = param("explicit: 'adaptive' (critical for the slowest mode, rigid-body "
+                         "motions balanced), 'local' (PFC, coefficient alpha) or 'viscous' (the "
+                         "paper's c = 0.141 sqrt(k_n m))", default="adaptive", kind=str,
+                         choices=("adaptive", "local", "viscous"))
     alpha: float = param("explicit: local damping coefficient", default=0.7, ge=0, lt=1)
-    tolerance: float = param("explicit: unbalanced-force ratio at equilibrium", default=1e-5,
+    tolerance: float = param("explicit: unbalanced-force ratio at equilibrium", default=1e-10,
                              gt=0, lt=1)
     ratio: str = param("explicit: 'mean' or 'max' unbalanced force over the mean contact force",
                        default="mean", kind=str, choices=("mean", "max"))

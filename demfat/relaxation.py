@@ -28,10 +28,29 @@ parallel region per sweep. The blocks are contiguous and every contact runs from
 index, so every particle sums its forces in the order of the one-block pass, with the same
 operations: any thread count gives the same state, bit for bit.
 
-The two damping kinds are separate kernels (``relax_local`` without dashpot terms, and
-``relax_viscous`` without the local damping), both built from one contact helper; the
-unbalanced-force ratio is evaluated only every ``check_every`` sweeps, by a specialised copy of
-the sweep. The kernels are self-contained (no calls into other modules' kernels) so their
+The damping kinds are separate kernels (``relax_local`` without dashpot terms,
+``relax_viscous`` without the local damping, ``relax_adaptive``), all built from one contact
+helper; the unbalanced-force ratio is evaluated only every ``check_every`` sweeps, by a
+specialised copy of the sweep.
+
+``relax_adaptive`` is dynamic relaxation with mass-proportional damping set every sweep to the
+critical value of the slowest mode, whose frequency comes from the Rayleigh quotient of the last
+velocity (Underwood's adaptive dynamic relaxation: Underwood 1983, in Belytschko & Hughes (eds.),
+Computational Methods for Transient Analysis, ch. 5; Papadrakakis 1981, Comput. Methods Appl.
+Mech. Eng. 25, 35). With the time step at the stability bound that is Polyak's heavy-ball
+iteration (1964, USSR Comput. Math. Math. Phys. 4(5), 1) with its optimal coefficients for the
+spectrum [lambda, L] of dt^2 M^-1 K:
+
+    w = b v + a (dt / m) F,  a = 4 / (sqrt L + sqrt lambda)^2,
+    b = ((sqrt L - sqrt lambda) / (sqrt L + sqrt lambda))^2,
+    lambda = -v . (F_k - F_(k-1)) / sum(m v^2 / dt)  (= dt^2 v^T K v / v^T M v)
+
+On top of it the specimen's three rigid-body motions Z (two translations, the rotation about
+the centroid, zero on the fixed dofs) are balanced every sweep: a Galerkin coarse correction
+u += Z c, c = (Z^T K Z)^-1 Z^T F (deflation, Nicolaides 1987, SIAM J. Numer. Anal. 24, 355),
+computed from the forces of one sweep and applied in the next; K Z is non-zero only around the
+fixed dofs, so it costs a few particles' forces. Without it the slowest modes are rigid motions
+held at the few fixed dofs (on the plate, eigenvalues 45 times below the first elastic one). The kernels are self-contained (no calls into other modules' kernels) so their
 caches stay valid.
 """
 
@@ -57,6 +76,11 @@ N_STATE = 12
 # c_n, c_s apart in C (m, 2), read only by the viscous kernels.
 NX, NY, LP, LQ, KN, KS = range(6)
 N_COEF = 6
+# The adaptive kernel's scalars carried between sweeps and calls, ``dyn`` (N_DYN,): lambda and
+# its bound L, the previous sweep's w . F and sum(m w^2 / dt) (valid if HAVE > 0), the pending
+# rigid-body correction c (x, y, rotation).
+LAM, BOUND, WF, WMW, HAVE, C0, C1, C2 = range(8)
+N_DYN = 8
 
 
 @njit(**_INLINE)
@@ -88,13 +112,22 @@ def _velocity(f, v, h, alpha, local):
 
 
 @njit(**_INLINE)
-def _block(lo, hi, gs, xs, cq, K, C, P, X, inv_r, dt, alpha, viscous, check, split):
+def _block(lo, hi, gs, xs, cq, K, C, P, X, inv_r, Z, hb, dt, alpha, viscous, adaptive,
+           check, split):
     """One sweep of particles lo..hi-1 and their groups; returns (sum |F_unb|, max |F_unb|,
-    sum |F_contact|) when ``check`` (zeros otherwise). X holds (g_x, g_y, F_s) of the contacts
-    to later blocks, added after the group as the one-block pass adds them."""
+    sum |F_contact|) when ``check`` (zeros otherwise) and, when ``adaptive``, the sums Z^T F,
+    v . F, w . F and m w^2 / dt of the free dofs (Z: centroid-relative x, y per particle; hb:
+    a, b, c0, c1, c2 of this sweep). X holds (g_x, g_y, F_s) of the contacts to later blocks,
+    added after the group as the one-block pass adds them."""
     unb_sum = 0.0
     unb_max = 0.0
     mag = 0.0
+    zx = 0.0
+    zy = 0.0
+    zt = 0.0
+    vf = 0.0
+    wf = 0.0
+    wmw = 0.0
     for i in range(lo, hi):
         ui = (P[i, UX], P[i, UY], P[i, UT], P[i, VX], P[i, VY], P[i, VT])
         ax = P[i, FX]
@@ -126,6 +159,30 @@ def _block(lo, hi, gs, xs, cq, K, C, P, X, inv_r, dt, alpha, viscous, check, spl
             unb = math.sqrt(bx * bx + by * by + bm * bm)
             unb_sum += unb
             unb_max = max(unb_max, unb)
+        if adaptive:
+            hx = P[i, HX]
+            hy = P[i, HY]
+            ht = P[i, HT]
+            fx = ax if hx > 0.0 else 0.0
+            fy = ay if hy > 0.0 else 0.0
+            ft = am if ht > 0.0 else 0.0
+            wx = hb[1] * ui[3] + hb[0] * hx * fx
+            wy = hb[1] * ui[4] + hb[0] * hy * fy
+            wt = hb[1] * ui[5] + hb[0] * ht * ft
+            zx += fx
+            zy += fy
+            zt += Z[i, 0] * fy - Z[i, 1] * fx + ft
+            vf += ui[3] * fx + ui[4] * fy + ui[5] * ft
+            wf += wx * fx + wy * fy + wt * ft
+            wmw += ((wx * wx / hx if hx > 0.0 else 0.0) + (wy * wy / hy if hy > 0.0 else 0.0)
+                    + (wt * wt / ht if ht > 0.0 else 0.0))
+            P[i, VX] = wx
+            P[i, VY] = wy
+            P[i, VT] = wt
+            P[i, UX] = ui[0] + dt * wx + (hb[2] - Z[i, 1] * hb[4] if hx > 0.0 else 0.0)
+            P[i, UY] = ui[1] + dt * wy + (hb[3] + Z[i, 0] * hb[4] if hy > 0.0 else 0.0)
+            P[i, UT] = ui[2] + dt * wt + (hb[4] if ht > 0.0 else 0.0)
+            continue
         wx = _velocity(ax, ui[3], P[i, HX], alpha, not viscous)
         wy = _velocity(ay, ui[4], P[i, HY], alpha, not viscous)
         wt = _velocity(am, ui[5], P[i, HT], alpha, not viscous)
@@ -135,12 +192,12 @@ def _block(lo, hi, gs, xs, cq, K, C, P, X, inv_r, dt, alpha, viscous, check, spl
         P[i, UX] = ui[0] + dt * wx
         P[i, UY] = ui[1] + dt * wy
         P[i, UT] = ui[2] + dt * wt
-    return unb_sum, unb_max, mag
+    return unb_sum, unb_max, mag, zx, zy, zt, vf, wf, wmw
 
 
 @njit(**_INLINE)
-def _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, bounds, cross, part, dt, alpha,
-           viscous, check, split):
+def _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, Z, hb, bounds, cross, part, dt,
+           alpha, viscous, adaptive, check, split):
     """The load, then the contacts between blocks (the force on q applied, the one on p kept in
     X), then every block (in parallel with ``split``)."""
     for j in range(loaded.shape[0]):
@@ -165,29 +222,71 @@ def _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, bounds, cross, part,
         if check:
             cross_mag += math.sqrt(fn * fn + fs * fs)
     for b in prange(bounds.shape[0] - 1):
-        s, w, mg = _block(bounds[b], bounds[b + 1], gs, xs, cq, K, C, P, X, inv_r, dt, alpha,
-                          viscous, check, split)
-        part[b, 0] = s
-        part[b, 1] = w
-        part[b, 2] = mg
+        sums = _block(bounds[b], bounds[b + 1], gs, xs, cq, K, C, P, X, inv_r, Z, hb, dt,
+                      alpha, viscous, adaptive, check, split)
+        for k in range(9):
+            part[b, k] = sums[k]
     return cross_mag
 
 
 @njit(**_INLINE)
+def _coarse(dyn, part, sup, KZ, Ei, hb, P, adaptive):
+    """Adaptive kernel, after a sweep: lambda from the Rayleigh quotient, the next sweep's a, b
+    and rigid-body correction c = Ei Z^T F, and its force -K Z c on the particles ``sup``."""
+    if not adaptive:
+        return
+    vf = part[:, 6].sum()
+    if dyn[HAVE] > 0.0 and dyn[WMW] > 0.0:
+        lam = (dyn[WF] - vf) / dyn[WMW]
+        if lam > 0.0:
+            dyn[LAM] = min(lam, dyn[BOUND])
+    dyn[WF] = part[:, 7].sum()
+    dyn[WMW] = part[:, 8].sum()
+    dyn[HAVE] = 1.0
+    g0 = part[:, 3].sum()
+    g1 = part[:, 4].sum()
+    g2 = part[:, 5].sum()
+    for k in range(3):
+        dyn[C0 + k] = Ei[k, 0] * g0 + Ei[k, 1] * g1 + Ei[k, 2] * g2
+    _coefficients(dyn, hb)
+    for j in range(sup.shape[0]):
+        i = sup[j]
+        for k in range(3):
+            P[i, FX + k] -= KZ[j, k, 0] * hb[2] + KZ[j, k, 1] * hb[3] + KZ[j, k, 2] * hb[4]
+
+
+@njit(**_INLINE)
+def _coefficients(dyn, hb):
+    """Heavy-ball a, b for the spectrum [lambda, L] (Polyak 1964), and the pending c."""
+    sl = math.sqrt(dyn[BOUND])
+    sm = math.sqrt(dyn[LAM])
+    hb[0] = 4.0 / (sl + sm) ** 2
+    hb[1] = ((sl - sm) / (sl + sm)) ** 2
+    hb[2] = dyn[C0]
+    hb[3] = dyn[C1]
+    hb[4] = dyn[C2]
+
+
+@njit(**_INLINE)
 def _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
-           use_max, max_sweeps, check_every, viscous, split):
+           use_max, max_sweeps, check_every, viscous, split, adaptive, Z, sup, KZ, Ei, dyn):
     n = P.shape[0]
     m = cq.shape[0]
     X = np.empty((m - cross, 4))
-    part = np.zeros((bounds.shape[0] - 1, 3))
+    part = np.zeros((bounds.shape[0] - 1, 9))
+    hb = np.zeros(5)
+    if adaptive:  # the pending correction's force is in P already (added by _coarse)
+        _coefficients(dyn, hb)
     ratio = np.inf
     for sweep in range(1, max_sweeps + 1):
         if sweep % check_every != 0 and sweep != max_sweeps:
-            _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, bounds, cross, part, dt,
-                   alpha, viscous, False, split)
+            _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, Z, hb, bounds, cross, part,
+                   dt, alpha, viscous, adaptive, False, split)
+            _coarse(dyn, part, sup, KZ, Ei, hb, P, adaptive)
             continue
-        cross_mag = _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, bounds, cross,
-                           part, dt, alpha, viscous, True, split)
+        cross_mag = _sweep(gs, xs, cp, cq, K, C, P, X, loaded, load, inv_r, Z, hb, bounds,
+                           cross, part, dt, alpha, viscous, adaptive, True, split)
+        _coarse(dyn, part, sup, KZ, Ei, hb, P, adaptive)
         mean_contact = (part[:, 2].sum() + cross_mag) / m if m else 1.0
         value = part[:, 1].max() if use_max else part[:, 0].sum() / n
         ratio = value / max(mean_contact, 1e-300)
@@ -200,36 +299,62 @@ def _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alph
 def relax_local(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
                 use_max, max_sweeps, check_every):
     return _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
-                  use_max, max_sweeps, check_every, False, False)
+                  use_max, max_sweeps, check_every, False, False, False, np.zeros((0, 2)),
+                  np.zeros(0, np.uint32), np.zeros((0, 3, 3)), np.zeros((3, 3)),
+                  np.zeros(N_DYN))
 
 
 @njit(**_FAST)
 def relax_viscous(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
                   use_max, max_sweeps, check_every):
     return _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
-                  use_max, max_sweeps, check_every, True, False)
+                  use_max, max_sweeps, check_every, True, False, False, np.zeros((0, 2)),
+                  np.zeros(0, np.uint32), np.zeros((0, 3, 3)), np.zeros((3, 3)),
+                  np.zeros(N_DYN))
 
 
 @njit(**dict(_FAST, parallel=True))
 def relax_local_parallel(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt,
                          alpha, tol, use_max, max_sweeps, check_every):
     return _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
-                  use_max, max_sweeps, check_every, False, True)
+                  use_max, max_sweeps, check_every, False, True, False, np.zeros((0, 2)),
+                  np.zeros(0, np.uint32), np.zeros((0, 3, 3)), np.zeros((3, 3)),
+                  np.zeros(N_DYN))
 
 
 @njit(**dict(_FAST, parallel=True))
 def relax_viscous_parallel(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt,
                            alpha, tol, use_max, max_sweeps, check_every):
     return _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, alpha, tol,
-                  use_max, max_sweeps, check_every, True, True)
+                  use_max, max_sweeps, check_every, True, True, False, np.zeros((0, 2)),
+                  np.zeros(0, np.uint32), np.zeros((0, 3, 3)), np.zeros((3, 3)),
+                  np.zeros(N_DYN))
 
 
-for _kernel in (relax_local, relax_viscous, relax_local_parallel, relax_viscous_parallel):
+@njit(**_FAST)
+def relax_adaptive(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, tol,
+                   use_max, max_sweeps, check_every, Z, sup, KZ, Ei, dyn):
+    return _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, 0.0, tol,
+                  use_max, max_sweeps, check_every, False, False, True, Z, sup, KZ, Ei, dyn)
+
+
+@njit(**dict(_FAST, parallel=True))
+def relax_adaptive_parallel(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt,
+                            tol, use_max, max_sweeps, check_every, Z, sup, KZ, Ei, dyn):
+    return _relax(gs, xs, cp, cq, K, C, P, loaded, load, inv_r, bounds, cross, dt, 0.0, tol,
+                  use_max, max_sweeps, check_every, False, True, True, Z, sup, KZ, Ei, dyn)
+
+
+for _kernel in (relax_local, relax_viscous, relax_local_parallel, relax_viscous_parallel,
+                relax_adaptive, relax_adaptive_parallel):
     _kernel.__doc__ = """Sweep until the unbalanced-force ratio (mean or max |F_unbalanced|
     over the mean contact force) is below ``tol``, or ``max_sweeps``; returns (sweeps, ratio).
     The contacts and blocks as a ``Layout`` orders them, K the contact table, P the particle
     state (both as the column names of this module say), ``load`` the force on the particles
-    ``loaded``, ``inv_r`` 1 / r (the moment counts as M / r in |F_unbalanced|)."""
+    ``loaded``, ``inv_r`` 1 / r (the moment counts as M / r in |F_unbalanced|). The adaptive
+    kernels also take the particles' centroid-relative positions Z, the particles ``sup`` where
+    K Z is non-zero with its rows KZ (particle, dof, mode), Ei = (Z^T K Z)^+ and the scalars
+    ``dyn`` (columns as this module names them; updated in place)."""
 
 
 class Layout:
