@@ -1,9 +1,12 @@
 """Implicit against explicit solver on the paper's plate: throughput of the explicit kernels,
-one equilibrium from rest and a 20-step fatigue run (local damping). Prints sweeps,
-contact-updates per second, the second thread's gain, sweeps from rest with viscous and local
-damping, and the explicit / implicit time ratio (numba caches are warmed first).
+one equilibrium from rest and a 20-step fatigue run. Prints sweeps, contact-updates per
+second, the second thread's gain, sweeps from rest with each damping, the explicit / implicit
+time ratio (numba caches are warmed first), and the rate on the same plate with its particles
+shuffled and with its centres jittered (irregular packings, ordered by the solver along a
+Hilbert curve) against the square lattice's.
 
     python benchmarks/solvers.py [--threads 1 2] [--diameters 4 2] [--throughput 4 2 1]
+        [--orders 1]
 
 A contact-update is one contact's force (Eq. 1) evaluated from the state of its two particles
 and applied to both, once per sweep: contact-updates per second = n_contacts x sweeps / wall
@@ -19,6 +22,7 @@ idle machine.
 """
 
 import argparse
+import dataclasses
 import os
 import time
 
@@ -53,10 +57,35 @@ def fatigue(sp, make, steps=20):
     return solver, time.perf_counter() - start, outcome.steps, cold
 
 
-def throughput(sp, threads, seconds, damping="local"):
+def shuffled(sp, seed=1):
+    """The plate with its particles in a random order (contacts renumbered)."""
+    pk = sp.packing
+    perm = np.random.default_rng(seed).permutation(pk.n_particles)
+    rank = np.argsort(perm)
+    packing = dataclasses.replace(pk, positions=pk.positions[perm], radii=pk.radii[perm],
+                                  contacts=rank[pk.contacts])
+    cons = sp.constraints.copy()
+    cons[:, 0] = rank[cons[:, 0]]
+    return dataclasses.replace(sp, packing=packing, load=sp.load[perm],
+                               measure=sp.measure[perm], constraints=cons)
+
+
+def jittered(sp, amount=0.15, seed=7):
+    """The plate with centres moved by up to ``amount`` d (normals and arms follow)."""
+    pk = sp.packing
+    rng = np.random.default_rng(seed)
+    pos = pk.positions + rng.uniform(-amount, amount, pk.positions.shape) * sp.diameter
+    gap = pos[pk.contacts[:, 1]] - pos[pk.contacts[:, 0]]
+    dist = np.linalg.norm(gap, axis=1)
+    packing = dataclasses.replace(pk, positions=pos, normals=gap / dist[:, None],
+                                  arms=np.column_stack([dist, dist]) / 2)
+    return dataclasses.replace(sp, packing=packing)
+
+
+def throughput(sp, threads, seconds, damping="adaptive", tolerance=1e-5):
     """(sweeps, best and median contact-updates / s) of repeated equilibria from rest."""
     solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads,
-                                         min_block_contacts=0)
+                                         min_block_contacts=0, tolerance=tolerance)
     rates = []
     end = time.perf_counter() + seconds
     while time.perf_counter() < end or len(rates) < 3:
@@ -70,11 +99,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--diameters", type=float, nargs="*", default=[4, 2])
     parser.add_argument("--threads", type=int, nargs="*", default=[1, 2])
-    parser.add_argument("--dampings", nargs="*", default=["local", "viscous"])
+    parser.add_argument("--dampings", nargs="*", default=["adaptive", "local", "viscous"])
     parser.add_argument("--throughput", type=float, nargs="*", default=[4, 2, 1],
                         help="plate diameters (mm) of the throughput table")
+    parser.add_argument("--orders", type=float, nargs="*", default=[1],
+                        help="plate diameters (mm) of the square / shuffled / jittered rates")
     parser.add_argument("--fatigue-tolerance", type=float, default=1e-10,
-                        help="explicit solver tolerance of the fatigue runs (local damping)")
+                        help="explicit solver tolerance of the fatigue runs")
     parser.add_argument("--seconds", type=float, default=2.0,
                         help="minimum timing per throughput entry")
     args = parser.parse_args()
@@ -96,6 +127,16 @@ def main():
                       f"{threads:7d} {sweeps:7d} {best / 1e6:11.1f} {median / 1e6:7.1f} "
                       f"{median / base:5.2f}", flush=True)
         print(f"load average {os.getloadavg()[0]:.2f} (1 min)\n")
+    for d in args.orders:
+        sp = _plate(d)
+        print(f"{'d mm':>5} {'packing':<9} {'sweeps':>7} {'median Mupd/s':>13} {'/ square':>8}")
+        base = None
+        for label, spec in (("square", sp), ("shuffled", shuffled(sp)), ("jittered", jittered(sp))):
+            sweeps, _, median = throughput(spec, 1, args.seconds)
+            base = median if base is None else base
+            print(f"{d:5g} {label:<9} {sweeps:7d} {median / 1e6:13.1f} {median / base:8.2f}",
+                  flush=True)
+        print(f"load average {os.getloadavg()[0]:.2f} (1 min)\n")
     print(f"{'d mm':>5} {'solver':<22} {'equil. s':>9} {'sweeps':>9} {'Mupd/s':>8} "
           f"{'fatigue s':>11} {'steps':>6} {'sweeps/step':>12} {'expl/impl':>10}")
     for d in args.diameters:
@@ -107,7 +148,8 @@ def main():
         from_rest = {}
         for damping in args.dampings:
             for threads in args.threads:
-                make = lambda s: ExplicitSolver.for_specimen(s, damping=damping, threads=threads)
+                make = lambda s: ExplicitSolver.for_specimen(s, damping=damping, threads=threads,
+                                                             tolerance=1e-5)
                 solver, t_exp = equilibrium(sp, make)
                 from_rest[damping] = solver.last_sweeps
                 rate = solver.last_sweeps * sp.packing.n_contacts / solver.last_seconds / 1e6
@@ -116,8 +158,7 @@ def main():
                     print(f"{d:5g} {label:<22} {t_exp:9.3f} {solver.last_sweeps:9d} "
                           f"{rate:8.1f}", flush=True)
                     continue
-                # The consistent scheme works on differences of successive equilibria: the
-                # tolerance the README gives for it, else a step can see a spurious p.
+                # The consistent scheme works on differences of successive equilibria.
                 make_f = lambda s: ExplicitSolver.for_specimen(
                     s, damping=damping, threads=threads, tolerance=args.fatigue_tolerance)
                 solver_f, f_exp, steps, cold = fatigue(sp, make_f)
@@ -128,6 +169,9 @@ def main():
         if {"local", "viscous"} <= from_rest.keys():
             print(f"{d:5g} sweeps from rest: viscous 0.141 / local 0.7 = "
                   f"{from_rest['viscous'] / from_rest['local']:.1f}")
+        if {"local", "adaptive"} <= from_rest.keys():
+            print(f"{d:5g} sweeps from rest: local 0.7 / adaptive = "
+                  f"{from_rest['local'] / from_rest['adaptive']:.1f}")
 
 
 if __name__ == "__main__":

@@ -22,17 +22,18 @@ def plate_d4():
 
 
 def test_intact_plate(plate_d4):
-    """Density scaling, local damping 0.7, unbalanced-force ratio 1e-6: the intact delta_bar
-    within 1e-4 of (n_rows - 1) d sigma / E, in a few thousand sweeps from rest."""
+    """Density scaling, adaptive damping, unbalanced-force ratio 1e-6: the intact delta_bar
+    within 1e-4 of (n_rows - 1) d sigma / E, in under 2,000 sweeps from rest (local damping
+    0.7 needs about 7,500)."""
     sp = plate_d4
     solver = ExplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure,
                             np.zeros(sp.packing.n_contacts), sp.thickness, tolerance=1e-6)
     expected = (sp.n_rows - 1) * 4e-3 * PLATE["sigma"] / E
     assert rel(solver.delta_bar(), expected) < 1e-4
-    assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 20_000
+    assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 2_000
 
 
-@pytest.mark.parametrize("damping", ["local", "viscous"])
+@pytest.mark.parametrize("damping", ["adaptive", "local", "viscous"])
 def test_cracked_plate_matches_implicit(plate_d4, damping):
     """With the initial cracks: delta_bar and the tip contacts' normal forces within 1e-4."""
     sp = plate_d4
@@ -67,42 +68,32 @@ def test_cli_reports_a_failed_explicit_run(tmp_path):
     assert h["attrs"]["status"] == "failed" and "did not converge" in h["attrs"]["stop_reason"]
 
 
-def test_loose_tolerance_final_fracture_names_the_tolerance(tmp_path):
-    """At the default tolerance 1e-5 the smoke plate's Sec. 3.2 differences of equilibria are
-    too noisy: the run stops early, and the stop reason says which [solver] tolerance to try."""
-    case = tmp_path / "x.toml"
-    case.write_text((CASES / "smoke.toml").read_text() + '\n[solver]\nkind = "explicit"\n')
-    out = tmp_path / "x.h5"
-    assert run_cli("run", case, "-o", out, "-q").returncode == 0
-    h = history(out)
-    reason = h["attrs"]["stop_reason"]
-    assert h["attrs"]["status"] == "complete" and h["a_rel"][-1] < 0.8
-    assert reason.startswith("final fracture") and "tolerance = 1e-05 is too loose" in reason
-    assert "try 1e-08" in reason
-
-
-def test_smoke_case_with_the_explicit_solver(tmp_path):
-    """The smoke plate (consistent scheme) gives the same a(N) with both solvers."""
+def test_smoke_case_with_the_explicit_solver_defaults(tmp_path):
+    """The smoke plate (consistent scheme) with only [solver] kind changed: the explicit a(N)
+    within 1e-6 of the implicit one (measured 2e-7 and 3e-7 at a/b = 0.5, 0.7), where the old
+    default tolerance of 1e-5 stopped the run at its first step with "final fracture"."""
     text = (CASES / "smoke.toml").read_text()
     results = {}
     for kind in ("implicit", "explicit"):
         case = tmp_path / f"{kind}.toml"
         case.write_text(text.replace('name = "smoke"', f'name = "{kind}"')
-                        + f'\n[solver]\nkind = "{kind}"\ntolerance = 1e-10\n')
+                        + f'\n[solver]\nkind = "{kind}"\n')
         out = tmp_path / f"{kind}.h5"
         assert run_cli("run", case, "-o", out, "-q").returncode == 0
         results[kind] = history(out)
     ex, im = results["explicit"], results["implicit"]
     assert ex["sweeps"].sum() > 0 and im["sweeps"].sum() == 0
+    assert ex["attrs"]["stop_reason"] == im["attrs"]["stop_reason"]
     for a_rel in (0.5, 0.7):
         n_ex = np.interp(a_rel, ex["a_rel"], ex["N"])
         n_im = np.interp(a_rel, im["a_rel"], im["N"])
-        assert abs(n_ex / n_im - 1) < 5e-3
+        assert abs(n_ex / n_im - 1) < 1e-6
 
 
 def _two_pass(solver, sp, sweeps):
     """Reference leapfrog in numpy: all contact forces (Eq. 1) from the previous step, then
-    every particle."""
+    every particle; the adaptive kind as demfat.relaxation writes it (heavy-ball a, b from the
+    Rayleigh quotient, the rigid-body correction of one sweep applied in the next)."""
     pk = sp.packing
     p, q = pk.contacts[:, 0], pk.contacts[:, 1]
     nx, ny = pk.normals[:, 0], pk.normals[:, 1]
@@ -110,24 +101,50 @@ def _two_pass(solver, sp, sweeps):
     kn, ks = (1 - solver._d) * sp.kn, (1 - solver._d) * sp.ks
     u = np.zeros((pk.n_particles, 3))
     v = np.zeros_like(u)
+    h = solver.dt * solver._inv_mass
+    free = h > 0
+    adaptive = solver._damping == "adaptive"
+    if adaptive:
+        rg = solver._rigid
+        xy = pk.positions - pk.positions.mean(axis=0)
+        sup = solver._perm[rg.particles.astype(np.int64)]
+        bound = lam = solver._dyn[1]
+        c, wf, wmw = np.zeros(3), 0.0, 0.0
 
     def gap(x):
         dx, dy = x[q, 0] - x[p, 0], x[q, 1] - x[p, 1]
         return dx * nx + dy * ny, dy * nx - dx * ny - (lp * x[p, 2] + lq * x[q, 2])
 
-    for _ in range(sweeps):
+    for k in range(sweeps):
         (dn, ds), (vn, vs) = gap(u), gap(v)
         fn = kn * dn + solver._cn * vn
         fs = ks * ds + solver._cs * vs
         f = sp.load.copy()
-        for k, g in enumerate((fn * nx - fs * ny, fn * ny + fs * nx)):
-            np.add.at(f[:, k], p, g)
-            np.add.at(f[:, k], q, -g)
+        for j, g in enumerate((fn * nx - fs * ny, fn * ny + fs * nx)):
+            np.add.at(f[:, j], p, g)
+            np.add.at(f[:, j], q, -g)
         np.add.at(f[:, 2], p, lp * fs)
         np.add.at(f[:, 2], q, lq * fs)
-        f -= solver._alpha * np.abs(f) * np.sign(v)
-        v += solver.dt * solver._inv_mass * f
-        u += solver.dt * v
+        if not adaptive:
+            f -= solver._alpha * np.abs(f) * np.sign(v)
+            v += h * f
+            u += solver.dt * v
+            continue
+        f[sup] -= rg.KZ @ c
+        f = np.where(free, f, 0.0)
+        a = 4 / (np.sqrt(bound) + np.sqrt(lam)) ** 2
+        b = ((np.sqrt(bound) - np.sqrt(lam)) / (np.sqrt(bound) + np.sqrt(lam))) ** 2
+        w = b * v + a * h * f
+        shift = np.column_stack([c[0] - xy[:, 1] * c[2], c[1] + xy[:, 0] * c[2],
+                                 np.full(len(u), c[2])])
+        u += solver.dt * w + np.where(free, shift, 0.0)
+        if k > 0 and wmw > 0 and (wf - np.sum(v * f)) / wmw > 0:
+            lam = min((wf - np.sum(v * f)) / wmw, bound)
+        wf, wmw = np.sum(w * f), np.sum(np.where(free, w * w / np.where(free, h, 1), 0.0))
+        g = [f[:, 0].sum(), f[:, 1].sum(), np.sum(xy[:, 0] * f[:, 1] - xy[:, 1] * f[:, 0]
+                                                  + f[:, 2])]
+        c = rg.Ei @ g
+        v = w
     return u
 
 
@@ -142,8 +159,8 @@ def _flipped(sp):
     return dataclasses.replace(sp, packing=packing)
 
 
-@pytest.mark.parametrize("damping, sweeps", [("viscous", 400), ("local", 3)])
-@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("damping, sweeps", [("viscous", 400), ("local", 3), ("adaptive", 300)])
+@pytest.mark.parametrize("threads", [1, pytest.param(2, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("flip", [False, True])
 def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, flip):
     """The fused pass (every contact on the previous step's state) against the two-pass
@@ -160,10 +177,12 @@ def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, fl
     assert np.abs(solver._u - u).max() < 1e-12 * np.abs(u).max()
 
 
-@pytest.mark.parametrize("damping", ["local", "viscous"])
+@pytest.mark.parametrize("damping", ["adaptive", pytest.param("local", marks=pytest.mark.slow),
+                                     pytest.param("viscous", marks=pytest.mark.slow)])
 def test_two_threads_give_the_same_equilibrium(plate_d4, damping):
     """The race-free two-block kernel sums every particle's forces in the one-block order:
-    the same sweeps and delta_bar to round-off (in fact bit for bit)."""
+    the same sweeps and delta_bar to round-off (bit for bit with local and viscous damping;
+    the adaptive kind adds its global sums per block: 9e-10 relative measured)."""
     sp = plate_d4
     one = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7)
     two = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7, threads=2,
@@ -173,7 +192,100 @@ def test_two_threads_give_the_same_equilibrium(plate_d4, damping):
     assert ExplicitSolver.for_specimen(sp, threads=2)._threads == 1
     assert rel(two.delta_bar(), one.delta_bar()) < 1e-12
     assert two.last_sweeps == one.last_sweeps
-    np.testing.assert_array_equal(two._u, one._u)
+    if damping == "adaptive":
+        np.testing.assert_allclose(two._u, one._u, rtol=3e-9, atol=1e-20)
+    else:
+        np.testing.assert_array_equal(two._u, one._u)
+
+
+def test_rigid_modes_of_the_plate(plate_d4):
+    """Z^T K Z of the translations in closed form: particle 0 (a corner, one horizontal and one
+    vertical contact) fixed in x gives k_n + k_s; particles 0 and n_cols - 1 fixed in y give
+    2 (k_n + k_s). K Z is non-zero only at the fixed particles and their neighbours."""
+    sp = plate_d4
+    solver = ExplicitSolver.for_specimen(sp)
+    rg = solver._rigid
+    rg.update(sp.damage0)
+    e = np.linalg.pinv(rg.Ei)
+    k = PLATE["kn"] + PLATE["ks"]
+    assert rel(e[0, 0], k) < 1e-12 and rel(e[1, 1], 2 * k) < 1e-12
+    nc = sp.n_cols
+    near = {0, 1, nc, nc - 2, nc - 1, 2 * nc - 1}
+    assert set(solver._perm[rg.particles.astype(np.int64)].tolist()) == near
+
+
+def _shuffled(sp, seed=1):
+    """The specimen with its particles in a random order (contacts renumbered)."""
+    pk = sp.packing
+    perm = np.random.default_rng(seed).permutation(pk.n_particles)  # new j = old perm[j]
+    rank = np.argsort(perm)
+    packing = dataclasses.replace(pk, positions=pk.positions[perm], radii=pk.radii[perm],
+                                  contacts=rank[pk.contacts])
+    cons = sp.constraints.copy()
+    cons[:, 0] = rank[cons[:, 0]]
+    return dataclasses.replace(sp, packing=packing, load=sp.load[perm], measure=sp.measure[perm],
+                               constraints=cons), perm
+
+
+def test_particle_order_does_not_matter(plate_d4):
+    """The solver renumbers the particles along a Hilbert curve: a shuffled packing gets the
+    square lattice's contact layout and the same equilibrium, bit for bit, in its own order."""
+    sp = plate_d4
+    mixed, perm = _shuffled(sp)
+    a = ExplicitSolver.for_specimen(sp, tolerance=1e-6)
+    b = ExplicitSolver.for_specimen(mixed, tolerance=1e-6)
+    np.testing.assert_array_equal(a._layout.cp, b._layout.cp)
+    np.testing.assert_array_equal(a._layout.cq, b._layout.cq)
+    assert b.delta_bar() == a.delta_bar() and b.last_sweeps == a.last_sweeps
+    np.testing.assert_array_equal(b.displacement(), a.displacement()[perm])
+
+
+def test_jittered_lattice_matches_implicit(plate_d4):
+    """A square lattice with centres moved by up to 0.15 d (normals and arms from the moved
+    centres, contact at the midpoint): delta_bar and the tip openings within 1e-4 of the
+    implicit solver at tolerance 1e-6."""
+    sp = plate_d4
+    pk = sp.packing
+    rng = np.random.default_rng(7)
+    pos = pk.positions + rng.uniform(-0.15, 0.15, pk.positions.shape) * sp.diameter
+    gap = pos[pk.contacts[:, 1]] - pos[pk.contacts[:, 0]]
+    dist = np.linalg.norm(gap, axis=1)
+    packing = dataclasses.replace(pk, positions=pos, normals=gap / dist[:, None],
+                                  arms=np.column_stack([dist, dist]) / 2)
+    jittered = dataclasses.replace(sp, packing=packing)
+    implicit = ImplicitSolver.for_specimen(jittered)
+    explicit = ExplicitSolver.for_specimen(jittered, tolerance=1e-6)
+    assert rel(explicit.delta_bar(), implicit.delta_bar()) < 1e-4
+    dn_e, _ = explicit.contact_displacements(sp.tips)
+    dn_i, _ = implicit.contact_displacements(sp.tips)
+    np.testing.assert_allclose(dn_e, dn_i, rtol=1e-4)
+
+
+def test_warm_start_resolves_the_change(plate_d4):
+    """A step of the paper's scheme (tip damage + 1e-3) from the previous equilibrium at the
+    default tolerance: fewer sweeps than the equilibrium from rest, and the change of the tip
+    openings within 1e-4 of the implicit solver's change."""
+    sp = plate_d4
+    implicit = ImplicitSolver.for_specimen(sp)
+    explicit = ExplicitSolver.for_specimen(sp)
+    before = [s.contact_displacements(sp.tips)[0] for s in (implicit, explicit)]
+    cold = explicit.last_sweeps
+    for s in (implicit, explicit):
+        s.set_damage(sp.tips, np.full(len(sp.tips), 1e-3))
+    after = [s.contact_displacements(sp.tips)[0] for s in (implicit, explicit)]
+    assert 0 < explicit.last_sweeps < cold
+    np.testing.assert_allclose(after[1] - before[1], after[0] - before[0], rtol=1e-4)
+
+
+@pytest.mark.slow
+def test_plate_d1_from_rest_in_few_sweeps(plate_factory):
+    """cases/plate_d1.toml's plate from rest to unbalanced-force ratio 1e-5 in at most 4,100
+    sweeps (a well-tuned peer code: 4,100 to 8,300); delta_bar within 1e-3 of implicit."""
+    sp = plate_factory(1e-3)
+    explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-5)
+    value = explicit.delta_bar()
+    assert explicit.last_sweeps <= 4_100
+    assert rel(value, ImplicitSolver.for_specimen(sp).delta_bar()) < 1e-3
 
 
 @pytest.mark.slow
