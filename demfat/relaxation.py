@@ -50,8 +50,10 @@ the centroid, zero on the fixed dofs) are balanced every sweep: a Galerkin coars
 u += Z c, c = (Z^T K Z)^-1 Z^T F (deflation, Nicolaides 1987, SIAM J. Numer. Anal. 24, 355),
 computed from the forces of one sweep and applied in the next; K Z is non-zero only around the
 fixed dofs, so it costs a few particles' forces. Without it the slowest modes are rigid motions
-held at the few fixed dofs (on the plate, eigenvalues 45 times below the first elastic one). The kernels are self-contained (no calls into other modules' kernels) so their
-caches stay valid.
+held at the few fixed dofs (on the plate, eigenvalues 45 times below the first elastic one).
+
+The kernels are self-contained (no calls into other modules' kernels) so their caches stay
+valid.
 """
 
 import math

@@ -97,7 +97,7 @@ class RigidModes:
                                                            pk.radii, ids)
         dn, ds = self._strain(ids)
         scale = max(np.abs(dn).max(initial=0.0), np.abs(ds).max(initial=0.0), 1e-300)
-        strained = (np.abs(dn).max(axis=1) > 1e-9 * scale) | (np.abs(ds).max(axis=1) > 1e-9 * scale)
+        strained = np.maximum(np.abs(dn).max(axis=1), np.abs(ds).max(axis=1)) > 1e-9 * scale
         self._ids = ids[strained]
         self.particles = np.unique(pk.contacts[self._ids]).astype(np.uint32)
         self.KZ = np.zeros((len(self.particles), 3, 3))
@@ -127,7 +127,7 @@ class RigidModes:
         self.KZ = np.ascontiguousarray(kz[self.particles.astype(np.int64)])
 
 
-def _masses(packing, k, free, damping, alpha, safety, density, thickness, density_scaling):
+def _masses(packing, k, damping, alpha, safety, density, thickness, density_scaling):
     """(n, 3) masses and dt (Gershgorin bound of the intact stiffness ``k``, scaled dofs)."""
     n = packing.n_particles
     # Physical stiffness K_phys = R K R with R = diag(1, 1, r) (K is in phi = r theta).
@@ -175,8 +175,8 @@ class ExplicitSolver:
                                               packing.radii, self._kn, self._ks,
                                               np.zeros(packing.n_contacts))
         k = sp.coo_matrix((vals, (rows, cols)), shape=(3 * n, 3 * n)).tocsr()
-        mass, self.dt = _masses(packing, k, self._free, damping, alpha, safety, density,
-                                thickness, density_scaling)
+        mass, self.dt = _masses(packing, k, damping, alpha, safety, density, thickness,
+                                density_scaling)
         self._inv_mass = np.where(self._free, 1.0 / mass, 0.0)  # fixed dofs never move
         self._damping = damping
         if damping == "viscous":
