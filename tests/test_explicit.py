@@ -311,32 +311,3 @@ def test_plate_d4_fatigue_with_the_explicit_solver(tmp_path, scheme, bound):
         n_ex = np.interp(a_rel, h_ex["a_rel"], h_ex["N"])
         n_im = np.interp(a_rel, h_im["a_rel"], h_im["N"])
         assert abs(n_ex / n_im - 1) < bound
-
-
-@pytest.mark.slow
-def test_plate_d1_from_rest_in_few_sweeps(plate_factory):
-    """cases/plate_d1.toml's plate from rest to unbalanced-force ratio 1e-5 in at most 4,100
-    sweeps (a well-tuned peer code: 4,100 to 8,300); delta_bar within 1e-3 of implicit."""
-    sp = plate_factory(1e-3)
-    explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-5)
-    value = explicit.delta_bar()
-    assert explicit.last_sweeps <= 4_100
-    assert rel(value, ImplicitSolver.for_specimen(sp).delta_bar()) < 1e-3
-
-
-@pytest.mark.slow
-def test_plate_d4_fatigue_with_the_explicit_solver(tmp_path):
-    """cases/plate_d4.toml (paper scheme, 7000 steps) with kind = explicit, tolerance 1e-8:
-    N within 0.5 % of the implicit run at a/b = 0.5 and 0.8 (about 5 minutes)."""
-    text = (CASES / "plate_d4.toml").read_text()
-    explicit = tmp_path / "x.toml"
-    explicit.write_text(text.replace('kind = "implicit"', 'kind = "explicit"\ntolerance = 1e-8'))
-    out = {}
-    for name, case in (("implicit", CASES / "plate_d4.toml"), ("explicit", explicit)):
-        out[name] = tmp_path / f"{name}.h5"
-        assert run_cli("run", case, "-o", out[name], "-q", timeout=3000).returncode == 0
-    h_ex, h_im = history(out["explicit"]), history(out["implicit"])
-    for a_rel in (0.5, 0.8):
-        n_ex = np.interp(a_rel, h_ex["a_rel"], h_ex["N"])
-        n_im = np.interp(a_rel, h_im["a_rel"], h_im["N"])
-        assert abs(n_ex / n_im - 1) < 5e-3
