@@ -10,6 +10,9 @@ import numpy as np
 
 #: Radius of the tip search, in mean particle diameters (Sec. 3.2: 4 d).
 SEARCH_RADIUS = 4.0
+#: Candidates whose force is within this (relative) of the largest tie: a symmetric specimen
+#: makes exact ties, which round-off alone would otherwise decide.
+TIE = 1e-9
 
 
 class TipSearch:
@@ -32,12 +35,17 @@ class TipSearch:
 
     def next_tip(self, solver, damage, old, taken):
         """Intact contact (D = 0, not in ``taken``) of largest tensile normal force
-        k_n delta_n near contact ``old``; None when no candidate is in tension."""
+        k_n delta_n near contact ``old``; None when no candidate is in tension. Of candidates
+        tied to ``TIE`` (the two ends of a symmetric ligament) the one nearest ``old``."""
         near = self.near(old)
         cand = np.setdiff1d(near[damage[near] == 0.0], taken)
         if not len(cand):
             return None
         dn, _ = solver.contact_displacements(cand)
         fn = self.kn[cand] * dn
-        best = int(np.argmax(fn))
-        return int(cand[best]) if fn[best] > 0 else None
+        top = float(fn.max())
+        if not top > 0:
+            return None
+        tied = np.flatnonzero(fn >= top * (1 - TIE))
+        distance = np.linalg.norm(self.points[cand[tied]] - self.points[old], axis=1)
+        return int(cand[tied[np.argmin(distance)]])

@@ -105,8 +105,9 @@ def test_two_real_processes_writing_one_result(tmp_path):
     assert second.returncode == 2 and "Traceback" not in second.stderr
     assert len(second.stderr.strip().splitlines()) == 1
     assert "another demfat process is writing this result" in second.stderr
-    if out.exists():  # interrupted in the loop: its rows are kept
-        assert open_result(out, require_complete=False).attrs["status"] == "interrupted"
+    if out.exists():  # interrupted in the loop (its rows kept), or done before the signal
+        status = open_result(out, require_complete=False).attrs["status"]
+        assert status in ("interrupted", "complete"), status
     assert not list(tmp_path.glob("same.h5*.partial")) and not out.with_name(
         "same.h5.lock").exists()
 
