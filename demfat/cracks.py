@@ -25,15 +25,21 @@ LENGTH_QUANTUM_DIGITS = 15
 MIN_PROJECTION = 0.5
 
 
-def extension_length(packing, contacts, direction) -> np.ndarray:
-    """l_c = facet_length max(|t . e|, MIN_PROJECTION) of ``contacts`` for crack directions
-    ``direction`` (unit vectors, (2,) or one per contact), m, to the nearest femtometre."""
-    contacts = np.asarray(contacts, np.int64)
-    n = packing.normals[contacts]
-    e = np.broadcast_to(np.asarray(direction, float), n.shape)
-    projection = np.abs(-n[:, 1] * e[:, 0] + n[:, 0] * e[:, 1])  # |t . e|
-    ell = packing.facet_length[contacts] * np.maximum(projection, MIN_PROJECTION)
+def projected_length(facet_length, normals, direction) -> np.ndarray:
+    """l_c = facet_length max(|t . e|, MIN_PROJECTION), t = (-n_y, n_x), for crack
+    directions ``direction`` (unit vectors, (2,) or one per contact), m, to the nearest
+    femtometre."""
+    e = np.broadcast_to(np.asarray(direction, float), normals.shape)
+    projection = np.abs(-normals[:, 1] * e[:, 0] + normals[:, 0] * e[:, 1])  # |t . e|
+    ell = facet_length * np.maximum(projection, MIN_PROJECTION)
     return np.round(ell, LENGTH_QUANTUM_DIGITS)
+
+
+def extension_length(packing, contacts, direction) -> np.ndarray:
+    """l_c of ``contacts`` of ``packing`` (``projected_length``), m."""
+    contacts = np.asarray(contacts, np.int64)
+    return projected_length(packing.facet_length[contacts], packing.normals[contacts],
+                            direction)
 
 
 def crossings(packing, start, direction):

@@ -10,7 +10,7 @@ through the same kernels the step-by-step path uses. Rows of ``state``:
 
 The crack length of a tip is measured geometrically (DESIGN §6.4): a = a0 + the l_c of the
 bonds it broke + a_c, where l_c is a bond's facet projected on the tip's crack direction e
-(``demfat.cracks.extension_length``). e is, for now, the initial crack direction of the tip;
+(``demfat.cracks.projected_length``). e is, for now, the initial crack direction of the tip;
 a direction that follows the path (smoothed over the last few bonds) is set in
 ``TipState.direction_of``.
 """
@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from demfat.contact import tip_state
-from demfat.cracks import extension_length
+from demfat.cracks import projected_length
 from demfat.damage import damage_from_crack, first_extension
 
 N_STATE = 11
@@ -55,6 +55,7 @@ class TipState:
         self.counters = np.zeros(2 + n)
         self.counters[0] = n_start
         self.directions = np.asarray(specimen.directions, float).reshape(n, 2)
+        self.facet_length = specimen.packing.facet_length
         self.a0 = np.broadcast_to(np.asarray(specimen.a0, float), n).copy()
         self.base = self.a0.copy()  #: a0 + l_c of the broken bonds, m
         self.ell = self.extension(np.arange(n))  #: l_c of each tip contact, m
@@ -83,8 +84,9 @@ class TipState:
 
     def extension(self, ks):
         """l_c of the current contact of tips ``ks``, m."""
-        return np.array([extension_length(self.sp.packing, [self.tips[k]],
-                                          self.direction_of(k))[0] for k in ks])
+        c = self.tips[ks]
+        e = np.array([self.direction_of(k) for k in ks]).reshape(-1, 2)
+        return projected_length(self.facet_length[c], self.sp.packing.normals[c], e)
 
     def a_tip(self):
         """Crack length of each tip, a0 + sum of broken l_c + a_c, m."""
