@@ -55,41 +55,40 @@ MUTATIONS = (
         ("demfat/damage.py", "    return c * (g * modulus / (k_ref * k_ref)) ** (0.5 * m)",
          "    return 1.02 * c * (g * modulus / (k_ref * k_ref)) ** (0.5 * m)", 1),)),
     Mutation("b", "Eq. 14 with the wrong sign: (1 - p a_c/d)^2 in the denominator", (
-        ("demfat/damage.py", "    x = 1.0 + p * a_c / diameter",
-         "    x = 1.0 - p * a_c / diameter", 1),)),
+        ("demfat/damage.py", "    x = 1.0 + p * a_c / length",
+         "    x = 1.0 - p * a_c / length", 1),)),
     Mutation("c1", "G 5 % high: U_c / (w da_c) x 1.05 (Eq. 8), both schemes", (
         ("demfat/damage.py", "released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (",
          "1.05 * released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (", 1),
-        ("demfat/fatigue.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
-        ("demfat/fatigue.py", "self.g_init[new] = 0.5 * np.abs(",
-         "self.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
+        ("demfat/schemes.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
+        ("demfat/tips.py", "tips.g_init[new] = 0.5 * np.abs(",
+         "tips.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
     Mutation("c2", "G twice too high: U_c / (w da_c) x 2 (Eq. 8), both schemes", (
         ("demfat/damage.py", "released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (",
          "2.0 * released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (", 1),
-        ("demfat/fatigue.py", "g_new = 0.5 * np.abs(", "g_new = 2.0 * 0.5 * np.abs(", 1),
-        ("demfat/fatigue.py", "self.g_init[new] = 0.5 * np.abs(",
-         "self.g_init[new] = 2.0 * 0.5 * np.abs(", 1))),
+        ("demfat/schemes.py", "g_new = 0.5 * np.abs(", "g_new = 2.0 * 0.5 * np.abs(", 1),
+        ("demfat/tips.py", "tips.g_init[new] = 0.5 * np.abs(",
+         "tips.g_init[new] = 2.0 * 0.5 * np.abs(", 1))),
     Mutation("c3", "G 5 % high in the consistent scheme only (its own U_c / (w da_c))", (
-        ("demfat/fatigue.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
-        ("demfat/fatigue.py", "self.g_init[new] = 0.5 * np.abs(",
-         "self.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
+        ("demfat/schemes.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
+        ("demfat/tips.py", "tips.g_init[new] = 0.5 * np.abs(",
+         "tips.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
     Mutation("d1", "tip search radius 2 d instead of 4 d (Sec. 3.2)", (
-        ("demfat/fatigue.py", "SEARCH_RADIUS = 4.0", "SEARCH_RADIUS = 2.0", 1),)),
+        ("demfat/tipsearch.py", "SEARCH_RADIUS = 4.0", "SEARCH_RADIUS = 2.0", 1),)),
     Mutation("d2", "next tip: the nearest intact contact instead of the largest tensile force", (
-        ("demfat/fatigue.py", "        best = int(np.argmax(fn))\n",
-         "        best = int(np.argmin(np.linalg.norm(self.points[cand] - centre, axis=1)))\n",
-         1),)),
+        ("demfat/tipsearch.py", "        tied = np.flatnonzero(fn >= top * (1 - TIE))\n",
+         "        tied = np.flatnonzero(fn > 0)\n", 1),)),
     Mutation("e", "p from the wrong pair of points: (0, 0) and (delta_i, F_i), the triangle's "
                   "other side, in place of (delta_i-1, F_i-1) and (delta_i, F_i) (Sec. 3.2 a), "
                   "in all four places p is measured", (
         ("demfat/damage.py",
          "force_release(k0[i], delta_prev[i], force_prev[i], delta[i], force[i])",
          "force_release(k0[i], 0.0, 0.0, delta[i], force[i])", 1),
-        ("demfat/fatigue.py", "p_model = (-k0 * (delta - delta0) / (force - force0))[k]",
+        ("demfat/tips.py", "p_model = (-k0 * (delta - delta0) / (force - force0))[k]",
          "p_model = (-k0 * delta / force)[k]", 1),
-        ("demfat/fatigue.py", "p1 = -k0[new] * (delta[new] - delta0) / (force[new] - force0)",
+        ("demfat/tips.py", "p1 = -k0[new] * (delta[new] - delta0) / (force[new] - force0)",
          "p1 = -k0[new] * delta[new] / force[new]", 1),
-        ("demfat/fatigue.py", "p_new = -k0 * (delta - self.delta) / (force - self.force)",
+        ("demfat/schemes.py", "p_new = -k0 * (delta - tips.delta) / (force - tips.force)",
          "p_new = -k0 * delta / force", 1))),
     Mutation("e2", "p and G from a pair of states that straddles another tip's move (the stale "
                    "flag ignored, Sec. 3.2 a): changes N by 2e-6 (up to 7e-4 near final fracture) only, since U_c = "
