@@ -191,6 +191,9 @@ class FatigueSpec:
                          default=math.inf, gt=0, finite=False)
     max_steps: int = param("stop after this many steps", default=10_000_000, kind=int, gt=0,
                            le=10**12)
+    tip_radius: float = param("radius of the next-tip search around a broken tip bond, in "
+                              "mean particle diameters (Sec. 3.2: 4)", default=4.0, ge=1,
+                              le=100)
 
     @property
     def step_cap(self) -> float:
@@ -252,6 +255,7 @@ class Case:
     output: OutputSpec
     source: str = ""  #: the file it was read from
     text: str = ""  #: the TOML text as given
+    cracks: tuple = ()  #: the [[crack]] tables (demfat.crackspec.CrackSpec)
 
     @property
     def kn(self) -> float:
@@ -326,6 +330,8 @@ class Case:
                     value = str(self.output_path)
                 section[f.name] = value
             out[name] = section
+        if self.cracks:
+            out["crack"] = [c.as_toml() for c in self.cracks]
         return out
 
     def resolved_toml(self) -> str:
@@ -533,7 +539,7 @@ def parse_case(text: str, source: str = "<case>") -> Case:
                         f"{SCHEMA_VERSION} at the top of the file")
     if version != SCHEMA_VERSION or isinstance(version, bool):
         raise CaseError(f"{source}: schema_version: expected {SCHEMA_VERSION}, got {version!r}")
-    valid = ["schema_version", *SECTIONS]
+    valid = ["schema_version", *SECTIONS, "crack"]
     for key in data:
         if key not in valid:
             raise CaseError(f"{source}: unknown table or key {_quoted(key)}"
@@ -547,6 +553,12 @@ def parse_case(text: str, source: str = "<case>") -> Case:
             raise CaseError(f"{source}: [{name}]: missing table")
         parts[name] = _section(source, name, cls, data.get(name, {}), kind)
     case = Case(**parts, source=source, text=text)
+    if "crack" in data:
+        from demfat.crackspec import parse_cracks
+
+        box = ((case.specimen.length, case.specimen.depth) if case.is_beam
+               else (case.specimen.width, case.specimen.height))
+        case = dataclasses.replace(case, cracks=parse_cracks(source, data["crack"], box))
     _check_packing(source, case, data.get("packing", {}))
     if case.is_beam:
         _check_beam_geometry(source, case)

@@ -27,11 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from demfat import schemes, stepping
+from demfat.crackfront import CrackFronts, initiate
 from demfat.errors import SingularStiffness, SolverFailure
 from demfat.linalg import DET_MIN
 from demfat.schemes import FinalFracture
 from demfat.tips import TipState, init_partial, start_contacts
-from demfat.tipsearch import SEARCH_RADIUS, TipSearch
+from demfat.tipsearch import TipSearch
 
 #: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
 BREAK_TOLERANCE = 1e-9
@@ -72,6 +73,7 @@ class FatigueSettings:
     n_max: float = float("inf")
     max_steps: int = 10_000_000
     n_start: float = 0.0  #: N at the initial crack
+    tip_radius: float = 4.0  #: radius of the tip search, mean diameters (Sec. 3.2: 4)
 
 
 @dataclass
@@ -91,6 +93,8 @@ class FatigueOutcome:
     tip_moves: int = 0  #: number of tip moves (steps that broke at least one contact)
     wall_time: float = 0.0
     initial_tip: dict = field(default_factory=dict)  #: a partial initial crack's start
+    events: list = field(default_factory=list)  #: crackfront.Event of the run, in order
+    tip_starts: list = field(default_factory=list)  #: first contact of each tip
 
 
 class _History:
@@ -143,7 +147,7 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     return FatigueOutcome(status, reason, t.steps, t.n_cycles, t.a_rel(), solver.damage(),
                           [list(p) for p in t.paths], [list(c) for c in t.contact_steps],
                           time.perf_counter() - start, loop.tip_move_time, loop.tip_moves,
-                          t.initial_tip)
+                          t.initial_tip, loop.fronts.events, loop.first_tips)
 
 
 class _Loop:
@@ -155,7 +159,9 @@ class _Loop:
         self.should_stop, self.on_progress = should_stop, on_progress
         self.dbar0 = delta_bar_intact
         self.t = TipState(specimen, settings.n_start)
-        self.search = TipSearch(specimen)
+        self.search = TipSearch(specimen, settings.tip_radius)
+        self.fronts = CrackFronts(specimen, self.search)
+        self.first_tips = [int(c) for c in specimen.tips]
         self.consistent = schemes.Consistent(settings)
         self.tip_move_time, self.tip_moves, self.last_report = 0.0, 0, 0
         self.ends = np.zeros(specimen.n_tips, np.bool_)
@@ -172,6 +178,9 @@ class _Loop:
 
     def run(self, history):
         s, t = self.s, self.t
+        for k in initiate(t, self.solver, self.sp):
+            self.fronts.restart(k, int(t.tips[k]))
+        self.first_tips = [int(c) for c in t.tips]
         t.force, t.delta, t.k0 = t.measure(self.solver)
         self.record(history, 0.0)
         start_contacts(t, self.solver, np.ones(self.sp.n_tips, np.bool_), s.d1)
@@ -274,16 +283,30 @@ class _Loop:
         self.solver.commit()
         damage = self.solver.damage()
         for k in np.flatnonzero(ends):
+            event = self.fronts.broken(k, int(t.tips[k]), t.n_cycles)
+            if event is not None:
+                return _event_reason(event)
+        for k in np.flatnonzero(ends):
             tip = self.search.next_tip(self.solver, damage, int(t.tips[k]),
-                                       np.delete(t.tips, k))
+                                       np.delete(t.tips, k), t.direction_of(k))
             if tip is None:
-                return (f"no intact contact in tension within {SEARCH_RADIUS:g} mean "
+                return (f"no intact contact in tension within {self.s.tip_radius:g} mean "
                         f"diameters of tip {k} (specimen separated)")
             t.move(k, tip)
         t.force, t.delta, t.k0 = t.measure(self.solver)
         start_contacts(t, self.solver, ends, self.s.d1)
         self.consistent.reset()
         return None
+
+
+def _event_reason(event):
+    """The stop reason of a run ended by an event: the loop keeps every tip on a contact, so
+    a tip that ends (coalescence, through) ends the run (docs/cracks.md)."""
+    if event.kind == "coalescence":
+        return (f"coalescence: tip {event.tip} (crack {event.crack}) met crack {event.other} "
+                f"at N = {event.n_cycles:.6g}")
+    return f"through: tip {event.tip} (crack {event.crack}) reached the free boundary at N = " \
+           f"{event.n_cycles:.6g}"
 
 
 def _rows(h):

@@ -124,6 +124,7 @@ class ResultWriter:
             ds.attrs["units"] = units
             ds.attrs["description"] = description
         self._write_lattice(specimen)
+        self._specimen, self._points = specimen, specimen.packing.contact_points
         f.flush()
 
     def _write_lattice(self, specimen):
@@ -167,12 +168,13 @@ class ResultWriter:
         self.file.flush()
 
     def finish(self, status, stop_reason, damage=None, crack_paths=(), contact_steps=(),
-               **attrs):
+               events=(), **attrs):
         """Write the final state, close, and move the file to its final name."""
         f = self.file
+        self._write_cracks(crack_paths, events)
         if damage is not None:
             _dataset(f["lattice"], "final_damage", damage, "1", "damage D at the end of the run")
-        paths = f["lattice"].create_group("crack_paths")
+        paths = f["lattice"].require_group("crack_paths")
         paths.attrs["description"] = "contacts broken by each tip, in order"
         for k, path in enumerate(crack_paths):
             _dataset(paths, f"tip{k}", np.asarray(path, np.int64), "index",
@@ -184,6 +186,23 @@ class ResultWriter:
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(), **attrs)
         f.close()
         os.replace(self.tmp, self.path)
+
+    def _write_cracks(self, crack_paths, events):
+        """Tip positions per row, each crack's polyline and the events table."""
+        from demfat.crackfront import crack_lines, event_table
+
+        tips = self.file["history/tip_contact"][...]
+        _dataset(self._history, "tip_position", self._points[tips].reshape(*tips.shape, 2),
+                 "m", "contact point of each tip's contact during the step (rows, tips, x y)")
+        paths = self.file["lattice"].require_group("crack_paths")
+        for name, (line, attrs) in crack_lines(self._specimen, crack_paths).items():
+            ds = _dataset(paths, name, line, "m", "polyline of the crack: the contact points "
+                          "of its broken bonds in order along it")
+            ds.attrs.update({k: np.asarray(v) for k, v in attrs.items()})
+        table = self.file.create_dataset("events", data=event_table(events))
+        table.attrs["units"] = "N: cycles; x, y: m"
+        table.attrs["description"] = ("tip events in order: coalescence (crack meets crack) "
+                                      "or through (crack meets the free boundary)")
 
     def discard(self):
         """Remove the temporary file (a run that failed before computing anything)."""

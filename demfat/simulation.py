@@ -67,6 +67,18 @@ class RunSummary:
 
 def build_specimen(case: Case) -> Specimen:
     """The specimen a case describes (the plate of Sec. 4.1 or the beam of Sec. 4.2) on the
+    case's packing, with bond stiffnesses calibrated to the case's E and nu; the case's
+    [[crack]] tables, when given, replace its built-in initial crack."""
+    specimen = _built_in_specimen(case)
+    if case.cracks:
+        from demfat.crackspec import apply_cracks
+
+        specimen = apply_cracks(specimen, case.cracks)
+    return specimen
+
+
+def _built_in_specimen(case: Case) -> Specimen:
+    """The specimen a case describes (the plate of Sec. 4.1 or the beam of Sec. 4.2) on the
     case's packing, with bond stiffnesses calibrated to the case's E and nu."""
     from dataclasses import replace
 
@@ -126,7 +138,8 @@ def fatigue_settings(case: Case) -> FatigueSettings:
     return FatigueSettings(modulus=case.material.E, paris_c=pa.C, paris_m=pa.M, k_ref=pa.K_ref,
                            d1=fa.D1, dD_max=fa.step_cap, scheme=fa.scheme,
                            step_control=fa.step_control, rtol=fa.rtol, a_rel_max=fa.a_rel_max,
-                           n_max=fa.N_max, max_steps=fa.max_steps, n_start=fa.N0)
+                           n_max=fa.N_max, max_steps=fa.max_steps, n_start=fa.N0,
+                           tip_radius=fa.tip_radius)
 
 
 def intact_delta_bar(solver, specimen) -> float:
@@ -262,7 +275,8 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
                 f"a_c = {1e3 * tip['a_c']:.4g} mm (Eq. 12)" if tip else "")
     tip_attrs = {f"initial_tip_{k}": v for k, v in tip.items()} if tip else {}
     writer.finish(outcome.status, outcome.stop_reason, outcome.damage, outcome.crack_paths,
-                  outcome.contact_steps, **{f"solver_{k}": v for k, v in stats.items()},
+                  outcome.contact_steps, events=outcome.events,
+                  **{f"solver_{k}": v for k, v in stats.items()},
                   **tip_attrs,
                   wall_time=t_finish - start, time_build=t_build, time_setup=t_setup,
                   time_loop=outcome.wall_time, time_tip_moves=outcome.tip_move_time,

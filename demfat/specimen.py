@@ -59,6 +59,13 @@ class Specimen:
     #: figures of the packing and of its elastic calibration (packing_fraction, coordination,
     #: n_bonds, rattlers, E_model, nu_model, ...), written as root attributes of the result
     model: dict = field(default_factory=dict)
+    #: bonds broken by each tip's initial crack, in order from the crack's start (the start
+    #: of the path whose last bonds set the tip's crack direction, demfat.tips)
+    initial_paths: tuple = ()
+    #: crack of each tip (two tips of an interior crack share one); None: one crack per tip
+    tip_crack: np.ndarray | None = None
+    #: (x0, y0, x1, y1) box of each tip that starts by initiation in that box, m; NaN: none
+    initiation: np.ndarray | None = None
 
     @property
     def n_tips(self) -> int:
@@ -179,7 +186,7 @@ def plate(packing: Packing, width: float, height: float, thickness: float,
         tips=np.array([c.tip for c in cracks]),
         directions=np.array([c.direction for c in cracks]),
         a0=np.array([c.a0 for c in cracks]), ref_length=width / 2, thickness=thickness,
-        total_load=total,
+        total_load=total, initial_paths=tuple(c.broken for c in cracks),
         dimensions=dict(width=width, height=height, crack_length=cracks[0].a0),
     )
 
@@ -257,7 +264,7 @@ def beam(packing: Packing, depth: float, span: float, length: float, thickness: 
         constraints=constraints, measure=measure, damage0=damage0, tips=np.array([crack.tip]),
         directions=crack.direction[None, :], a0=np.array([crack.a0]), ref_length=depth,
         thickness=thickness, total_load=float(force), initial_a_c=np.array([crack.a_c0]),
-        initial_p=float(initial_p), a_rel_name="a/H",
+        initial_p=float(initial_p), a_rel_name="a/H", initial_paths=(crack.broken,),
         dimensions=dict(depth=depth, span=span, length=length, platen_width=platen_width,
                         crack_length=crack.a0 + crack.a_c0),
     )

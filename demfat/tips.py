@@ -10,9 +10,10 @@ through the same kernels the step-by-step path uses. Rows of ``state``:
 
 The crack length of a tip is measured geometrically (DESIGN §6.4): a = a0 + the l_c of the
 bonds it broke + a_c, where l_c is a bond's facet projected on the tip's crack direction e
-(``demfat.cracks.extension_length``). e is, for now, the initial crack direction of the tip;
-a direction that follows the path (smoothed over the last few bonds) is set in
-``TipState.direction_of``.
+(``demfat.cracks.extension_length``). e follows the path: the chord from the contact point of
+the bond broken ``SMOOTHING`` bonds before the tip to the tip contact's point
+(``TipState.direction_of``), the path being the tip's initial crack's bonds then the bonds it
+broke.
 """
 
 import math
@@ -24,6 +25,11 @@ from demfat.cracks import extension_length
 from demfat.damage import damage_from_crack, first_extension
 
 N_STATE = 11
+#: Broken bonds the crack direction is smoothed over. One bond's chord scatters by the
+#: contact angles of the packing (+-30 degrees on a hexagonal zigzag); a chord over three
+#: (about 3 mean diameters) averages that out and still turns within the 3 diameters over
+#: which a kink is measured (MTS kink, docs/cracks.md).
+SMOOTHING = 3
 
 
 class _Row:
@@ -54,11 +60,12 @@ class TipState:
         self.state[9:] = np.nan
         self.counters = np.zeros(2 + n)
         self.counters[0] = n_start
-        self.directions = np.asarray(specimen.directions, float).reshape(n, 2)
+        self.directions = np.asarray(specimen.directions, float).reshape(n, 2).copy()
+        self.points = specimen.packing.contact_points  #: m, of every contact
         self.a0 = np.broadcast_to(np.asarray(specimen.a0, float), n).copy()
         self.base = self.a0.copy()  #: a0 + l_c of the broken bonds, m
-        self.ell = self.extension(np.arange(n))  #: l_c of each tip contact, m
         self.paths = [[] for _ in range(n)]  #: bonds broken by each tip, in order
+        self.ell = self.extension(np.arange(n))  #: l_c of each tip contact, m
         self.lengths = [[] for _ in range(n)]  #: their l_c
         self.contact_steps = [[] for _ in range(n)]
         self.fresh = np.zeros(n, np.bool_)  # tips on their first step of a contact
@@ -77,9 +84,23 @@ class TipState:
         return self.counters[2:]
 
     def direction_of(self, k):
-        """Crack direction e of tip k: its initial crack's (the place for a path-following
-        direction, smoothed over the last few broken bonds)."""
+        """Crack direction e of tip k: the unit chord from the contact point of the bond
+        ``SMOOTHING`` bonds back on its path to the tip contact's point; the initial crack's
+        direction while the path is empty, or the tip contact's facet direction for a tip
+        with no crack at all (initiation, where only |t . e| matters)."""
+        path = self.path_of(k)
+        points = self.points
+        if len(path):
+            chord = points[self.tips[k]] - points[path[max(len(path) - SMOOTHING, 0)]]
+            length = float(np.hypot(*chord))
+            if length > 0:
+                self.directions[k] = chord / length
         return self.directions[k]
+
+    def path_of(self, k):
+        """Bonds on tip k's path: its initial crack's, in order, then those it broke."""
+        initial = self.sp.initial_paths[k] if len(self.sp.initial_paths) > k else ()
+        return list(initial) + self.paths[k]
 
     def extension(self, ks):
         """l_c of the current contact of tips ``ks``, m."""
