@@ -183,8 +183,9 @@ class FatigueSpec:
                                  "adaptive, 1e-3 fixed)", default=None, ge=1e-9, le=1)
     D1: float = param("damage imposed to start each tip contact (Sec. 3.2)", default=1e-4,
                       ge=1e-8, lt=1)
-    a_rel_max: float = param("stop when a/b (plate) or a/H (beam) reaches this", default=0.8,
-                             gt=0, lt=1)
+    a_rel_max: float = param("stop when a/b (plate) or a/H (beam) reaches this (the mean "
+                             "of the tips; above 1 only for [[crack]] cracks that overlap)",
+                             default=0.8, gt=0, le=10)
     N0: float = param("cycle count at the initial crack (the beam of Sec. 4.2 starts at 10)",
                       "cycles", default=0.0, ge=0, le=1e15)
     N_max: float = param("stop when N reaches this (inf: no limit)", "cycles",
