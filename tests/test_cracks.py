@@ -50,3 +50,140 @@ def test_released_energy_of_all_tips_is_the_structures(inclined):
     triangles = 0.5 * float(np.sum(np.abs(delta0 * f1 - delta1 * f0)))
     assert abs(bilinear / work - 1) < 1e-9
     assert abs(triangles / work - 1) < 0.035
+
+
+SQUARE_CASE = """schema_version = 1
+[case]
+name = "two"
+[specimen]
+kind = "plate"
+width = 0.020
+height = 0.020
+thickness = 1.0
+crack_length = 0.004
+[packing]
+diameter = 0.001
+[material]
+E = 10e9
+[paris]
+C = 1e-12
+M = 1.25
+[loading]
+sigma = 1e6
+"""
+
+
+def _square(cracks):
+    from demfat.case import parse_case
+    from demfat.simulation import build_specimen
+
+    return build_specimen(parse_case(SQUARE_CASE + cracks, "two.toml"))
+
+
+@pytest.mark.parametrize("table, message", [
+    ("[[crack]]\nstart = [0, 0.01]\n", "[[crack]] 1 end: missing"),
+    ("[[crack]]\nstart = [0, 0.01]\nend = [0.03, 0.01]\n", "lies outside the specimen"),
+    ("[[crack]]\nstart = [0, 0.01]\nend = [0.005, 0.01]\ntip = 2\n", "unknown key 'tip'"),
+    ("[[crack]]\nstart = [0, 0.01]\nend = [0.005, 0.01]\ntips = 3\n", "tips: expected 1"),
+    ("[[crack]]\ninitiate = {box = [0.01, 0, 0.005, 0.01]}\n", "initiate.box: expected"),
+])
+def test_bad_crack_table_is_one_line_naming_the_key(table, message):
+    """A wrong [[crack]] table is refused with one line naming the file, the table and the
+    key."""
+    from demfat.case import CaseError, parse_case
+
+    with pytest.raises(CaseError) as err:
+        parse_case(SQUARE_CASE + table, "two.toml")
+    text = str(err.value)
+    assert text.startswith("two.toml: ") and message in text and "\n" not in text
+
+
+def test_crack_tables_replace_the_built_in_crack():
+    """[[crack]] segments replace the plate's edge cracks: an edge crack has one tip at its
+    end, an interior one two tips pointing away from its middle, on one crack."""
+    sp = _square("[[crack]]\nstart = [0, 0.010]\nend = [0.005, 0.010]\n"
+                 "[[crack]]\nstart = [0.010, 0.014]\nend = [0.016, 0.014]\ntips = 2\n")
+    assert sp.n_tips == 3 and list(sp.tip_crack) == [0, 1, 1]
+    assert sp.damage0.sum() == 5 + 6  # bonds crossed: 5 and 6 vertical bonds of d = 1 mm
+    np.testing.assert_allclose(sp.directions, [[1, 0], [1, 0], [-1, 0]])
+    np.testing.assert_allclose(sp.a0, [0.005, 0.003, 0.003], rtol=1e-12)
+
+
+class _Tension:
+    """A solver stand-in: the normal opening of every contact is given."""
+
+    def __init__(self, opening):
+        self.opening = opening
+
+    def contact_displacements(self, contacts):
+        return self.opening[contacts], np.zeros(len(contacts))
+
+    def damage(self):
+        return np.zeros(len(self.opening))
+
+
+def test_tip_search_leaves_out_the_bonds_behind_the_tip():
+    """The next tip is the most stretched bond ahead of the broken one along the crack
+    direction, not a more stretched bond behind it on the crack's own faces."""
+    from demfat.tipsearch import TipSearch
+
+    sp = _square("")
+    search = TipSearch(sp)
+    points = sp.packing.contact_points
+    old = int(sp.tips[0])
+    near = search.near(old)
+    ahead = near[(points[near] - points[old]) @ [1.0, 0.0] > 0]
+    behind = near[(points[near] - points[old]) @ [1.0, 0.0] < 0]
+    opening = np.zeros(sp.packing.n_contacts)
+    opening[behind[0]], opening[ahead[0]] = 2.0, 1.0
+    solver = _Tension(opening)
+    damage = np.zeros(sp.packing.n_contacts)
+    assert search.next_tip(solver, damage, old, [], [1.0, 0.0]) == ahead[0]
+    assert search.next_tip(solver, damage, old, [], None) == behind[0]
+
+
+def test_crack_meeting_crack_is_a_coalescence_event():
+    """A tip that breaks a bond whose facet touches another crack's broken facet ends in a
+    coalescence event naming both cracks; one that reaches the free edge ends 'through'."""
+    from demfat.crackfront import CrackFronts
+    from demfat.tipsearch import TipSearch
+
+    sp = _square("[[crack]]\nstart = [0, 0.010]\nend = [0.008, 0.010]\n"
+                 "[[crack]]\nstart = [0.020, 0.011]\nend = [0.008, 0.011]\n")
+    points = sp.packing.contact_points
+
+    def bond_at(x, y):
+        return int(np.argmin(np.linalg.norm(points - [x, y], axis=1)))
+
+    fronts = CrackFronts(sp, TipSearch(sp))
+    assert fronts.broken(0, int(sp.tips[0]), 10.0) is None  # ahead on its own line
+    # the bond between the discs at (8.5, 10.5) and (9.5, 10.5) mm: its facet runs from
+    # (9, 10) to (9, 11) mm, the corner of crack 1's broken facets at y = 11 mm
+    event = fronts.broken(0, bond_at(0.009, 0.0105), 12.0)
+    assert (event.kind, event.tip, event.crack, event.other, event.n_cycles) == (
+        "coalescence", 0, 0, 1, 12.0)
+    fronts = CrackFronts(sp, TipSearch(sp))
+    event = fronts.broken(0, bond_at(0.0195, 0.005), 20.0)
+    assert (event.kind, event.other) == ("through", -1)
+
+
+def test_initiation_starts_on_the_most_stretched_bond_of_its_box():
+    """A crack that initiates takes the bond of largest tensile normal force in its box
+    (uniform tension: a vertical bond), with that bond's facet as its direction."""
+    from demfat.crackfront import initiate
+    from demfat.tips import TipState
+
+    sp = _square("[[crack]]\ninitiate = {box = [0.004, 0.008, 0.008, 0.012]}\n")
+    assert sp.damage0.sum() == 0 and sp.a0[0] == 0
+    solver = make_solver("implicit", sp)
+    tips = TipState(sp)
+    assert initiate(tips, solver, sp) == [0]
+    tip = int(tips.tips[0])
+    x, y = sp.packing.contact_points[tip]
+    assert 0.004 <= x <= 0.008 and 0.008 <= y <= 0.012
+    np.testing.assert_allclose(np.abs(sp.packing.normals[tip]), [0, 1], atol=1e-12)
+    np.testing.assert_allclose(np.abs(tips.directions[0]), [1, 0], atol=1e-12)
+    box = (sp.packing.contact_points[:, 0] >= 0.004) & (sp.packing.contact_points[:, 0] <= 0.008)
+    box &= (sp.packing.contact_points[:, 1] >= 0.008) & (sp.packing.contact_points[:, 1] <= 0.012)
+    dn, _ = solver.contact_displacements(np.flatnonzero(box))
+    assert solver.contact_displacements([tip])[0][0] == pytest.approx(dn.max(), rel=1e-12)
