@@ -136,6 +136,13 @@ def damage_figure(result):
             p = points[np.asarray(path)]
             ax.plot(p[:, 0], p[:, 1], color="tab:red", linewidth=1.0,
                     label="crack path" if k == 0 else None)
+    initial = lat["initial_damage"] >= 1
+    ax.add_collection(LineCollection(segments[initial], colors="tab:blue", linewidths=1.6,
+                                     label="initial cracks" if initial.any() else None))
+    events = result.events
+    if events is not None and len(events):
+        ax.plot(events["x"] * 1e3, events["y"] * 1e3, "*", color="tab:green", markersize=12,
+                label="coalescence / through")
     tips = result.history["tip_contact"][-1]
     ax.plot(points[tips, 0], points[tips, 1], "o", color="tab:red", markerfacecolor="none",
             markersize=8, label="final tips")

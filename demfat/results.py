@@ -225,6 +225,8 @@ class Result:
     resolved_toml: str
     crack_paths: list
     stamp: tuple = ()  #: (inode, size, mtime) when read: a rewrite checks it is still that file
+    crack_lines: dict = None  #: crack name -> (n, 2) polyline, m (results with [[crack]] paths)
+    events: np.ndarray | None = None  #: the /events table (coalescence, through), if any
 
     @property
     def name(self) -> str:
@@ -298,7 +300,9 @@ def open_result(path, require_complete=True) -> Result:
                   key=lambda s: int(s.rsplit("tip", 1)[1]))
     return Result(path, attrs, history, lattice, lattice_attrs,
                   _read_text(data["input/case_toml"]), _read_text(data["input/resolved_toml"]),
-                  [data[k] for k in tips], stamp)
+                  [data[k] for k in tips], stamp,
+                  {k.rsplit("/", 1)[1]: v for k, v in data.items()
+                   if k.startswith("lattice/crack_paths/crack")}, data.get("events"))
 
 
 #: Datasets every result must hold besides the history (the results contract of docs/results.md).
