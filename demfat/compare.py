@@ -237,7 +237,13 @@ def compliance_curve(result: Result) -> ComplianceCurve:
 
 
 def compare_compliance(result: Result, write=True):
-    """DEM against the compliance prediction, and the compliance against the theory."""
+    """DEM against the compliance prediction, and the compliance against the theory. A run
+    with [[crack]] cracks is checked bond by bond in the order it broke them
+    (``demfat.pathcompliance``)."""
+    if result_case(result).cracks:
+        from demfat.pathcompliance import compare_ordered
+
+        return compare_ordered(result, write)
     cc = compliance_curve(result)
     th = theory_curve(result)
     ref = _ref_name(result)

@@ -187,3 +187,18 @@ def test_initiation_starts_on_the_most_stretched_bond_of_its_box():
     box &= (sp.packing.contact_points[:, 1] >= 0.008) & (sp.packing.contact_points[:, 1] <= 0.012)
     dn, _ = solver.contact_displacements(np.flatnonzero(box))
     assert solver.contact_displacements([tip])[0][0] == pytest.approx(dn.max(), rel=1e-12)
+
+
+def test_break_order_interleaves_the_tips_as_they_broke():
+    """compare compliance breaks the bonds in the run's order: a tip's bond counts as broken
+    at the last row it held it, several tips interleaved, each with its own l_c (the jump of
+    a0 + broken l_c)."""
+    from demfat.pathcompliance import break_order
+
+    h = {"tip_contact": np.array([[5, 9], [5, 9], [6, 9], [6, 4], [7, 3]]),
+         "tip_a": np.array([[1.0, 2.0], [1.2, 2.1], [1.5, 2.2], [1.6, 2.6], [2.1, 3.0]]),
+         "tip_a_c": np.array([[0.0, 0.0], [0.2, 0.1], [0.0, 0.2], [0.1, 0.1], [0.1, 0.1]])}
+    order = break_order(h)
+    assert [(b.row, b.tip, b.contact) for b in order] == [(1, 0, 5), (2, 1, 9), (3, 0, 6),
+                                                         (3, 1, 4)]
+    np.testing.assert_allclose([b.length for b in order], [0.5, 0.5, 0.5, 0.4])
