@@ -103,6 +103,8 @@ def initiate(tips, solver, specimen):
                                 & (points[:, 1] >= y0) & (points[:, 1] <= y1)
                                 & (damage == 0.0))
         inside = np.setdiff1d(inside, np.delete(tips.tips, k))
+        if not len(inside):  # every bond of the box taken by another tip: keep the first
+            continue
         dn, _ = solver.contact_displacements(inside)
         best = int(inside[np.argmax(specimen.kn[inside] * dn)])
         n = specimen.packing.normals[best]
@@ -120,18 +122,15 @@ def initiation_box_contacts(packing, box):
                           & (p[:, 1] <= y1))
 
 
-def tip_polylines(specimen, paths, starts=None):
-    """Per tip, the (n, 2) polyline of its path, m: the start of its initial crack (or its
-    first contact point), the contact points of its initial crack's bonds, then those of the
-    bonds it broke, in order."""
+def tip_polylines(specimen, paths):
+    """Per tip, the (n, 2) polyline of its path, m: the contact points of its initial crack's
+    bonds, then those of the bonds it broke, in order."""
     points = specimen.packing.contact_points
     lines = []
     for k, broken in enumerate(paths):
         initial = (list(specimen.initial_paths[k]) if len(specimen.initial_paths) > k
                    else [])
-        chain = [points[b] for b in initial + list(broken)]
-        head = [] if starts is None or starts[k] is None else [np.asarray(starts[k], float)]
-        lines.append(np.array(head + chain).reshape(-1, 2))
+        lines.append(np.array([points[b] for b in initial + list(broken)]).reshape(-1, 2))
     return lines
 
 
