@@ -18,23 +18,24 @@ D = 1e-3
 
 @pytest.fixture(scope="module")
 def inclined():
-    """A 24 x 24 mm random plate (d = 1 mm) with a centre crack of half-length 4 mm at 45
+    """A 16 x 16 mm random plate (d = 1 mm) with a centre crack of half-length 3 mm at 45
     degrees, tips at both ends."""
-    pk, _ = random_packing(0.024, 0.024, D, 1.5, 3, 0.15)
+    pk, _ = random_packing(0.016, 0.016, D, 1.5, 3, 0.15)
     cal = calibrate(pk, "random", 1.0, 10e9, 0.2, None, None)
     x0, y0, x1, y1 = outline(pk)
     sp = plate(pk, x1 - x0, y1 - y0, 1.0, 0.004, 1e6, cal.kn, cal.ks)
-    h = 0.004 / math.sqrt(2)
-    c = 0.012
+    h = 0.003 / math.sqrt(2)
+    c = 0.008
     return apply_cracks(sp, [CrackSpec((c - h, c - h), (c + h, c + h), 2)])
 
 
 def test_released_energy_of_all_tips_is_the_structures(inclined):
     """Clapeyron with several tips in mixed mode: damaging both tips of an inclined crack at
     once releases, summed over the tips' normal and shear components, exactly the
-    structure's 1/2 f . (u_1 - u_0) under the fixed load (measured 1.2e-15). The resultant
+    structure's 1/2 f . (u_1 - u_0) under the fixed load (measured 1.1e-15). The resultant
     triangles of Eq. 3-7 and Sec. 3.2 (b), whose angle theta moves with the mode mix between
-    the two states, are an estimate of it: measured 1.15 % high here."""
+    the two states, are an estimate of it: measured 0.70 % low here (1.15 % high on a 24 mm
+    plate)."""
     sp = inclined
     solver = make_solver("implicit", sp)
     tips = sp.tips
@@ -49,7 +50,7 @@ def test_released_energy_of_all_tips_is_the_structures(inclined):
     bilinear = 0.5 * float(np.sum(d1 * (sp.kn[tips] * dn0 * dn1 + sp.ks[tips] * ds0 * ds1)))
     triangles = 0.5 * float(np.sum(np.abs(delta0 * f1 - delta1 * f0)))
     assert abs(bilinear / work - 1) < 1e-9
-    assert abs(triangles / work - 1) < 0.035
+    assert abs(triangles / work - 1) < 0.021
 
 
 SQUARE_CASE = """schema_version = 1
