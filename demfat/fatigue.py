@@ -94,7 +94,6 @@ class FatigueOutcome:
     wall_time: float = 0.0
     initial_tip: dict = field(default_factory=dict)  #: a partial initial crack's start
     events: list = field(default_factory=list)  #: crackfront.Event of the run, in order
-    tip_starts: list = field(default_factory=list)  #: first contact of each tip
 
 
 class _History:
@@ -147,7 +146,7 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     return FatigueOutcome(status, reason, t.steps, t.n_cycles, t.a_rel(), solver.damage(),
                           [list(p) for p in t.paths], [list(c) for c in t.contact_steps],
                           time.perf_counter() - start, loop.tip_move_time, loop.tip_moves,
-                          t.initial_tip, loop.fronts.events, loop.first_tips)
+                          t.initial_tip, loop.fronts.events)
 
 
 class _Loop:
@@ -161,7 +160,6 @@ class _Loop:
         self.t = TipState(specimen, settings.n_start)
         self.search = TipSearch(specimen, settings.tip_radius)
         self.fronts = CrackFronts(specimen, self.search)
-        self.first_tips = [int(c) for c in specimen.tips]
         self.consistent = schemes.Consistent(settings)
         self.tip_move_time, self.tip_moves, self.last_report = 0.0, 0, 0
         self.ends = np.zeros(specimen.n_tips, np.bool_)
@@ -180,7 +178,6 @@ class _Loop:
         s, t = self.s, self.t
         for k in initiate(t, self.solver, self.sp):
             self.fronts.restart(k, int(t.tips[k]))
-        self.first_tips = [int(c) for c in t.tips]
         t.force, t.delta, t.k0 = t.measure(self.solver)
         self.record(history, 0.0)
         start_contacts(t, self.solver, np.ones(self.sp.n_tips, np.bool_), s.d1)
