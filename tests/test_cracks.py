@@ -203,3 +203,32 @@ def test_break_order_interleaves_the_tips_as_they_broke():
     assert [(b.row, b.tip, b.contact) for b in order] == [(1, 0, 5), (2, 1, 9), (3, 0, 6),
                                                          (3, 1, 4)]
     np.testing.assert_allclose([b.length for b in order], [0.5, 0.5, 0.5, 0.4])
+
+
+def test_run_with_crack_tables_writes_paths_positions_and_events(tmp_path):
+    """A run with [[crack]] tables writes each tip's contact point per row, a polyline per
+    crack with its projected and true lengths, and the (here empty) events table, and reads
+    back through open_result."""
+    from demfat.case import parse_case
+    from demfat.results import open_result
+    from demfat.simulation import run_case
+
+    crack = "[[crack]]\nstart = [0.010, 0.0085]\nend = [0.016, 0.0145]\ntips = 2\n"
+    out = tmp_path / "incl.h5"
+    summary = run_case(parse_case(SQUARE_CASE + "[fatigue]\nmax_steps = 40\n" + crack,
+                                  "incl.toml"), out)
+    assert summary.status == "complete" and summary.steps == 40
+    r = open_result(out)
+    sp = _square(crack)
+    np.testing.assert_array_equal(_position(out),
+                                  sp.packing.contact_points[r.history["tip_contact"]])
+    (line,) = r.crack_lines.values()
+    assert line.shape[1] == 2 and len(line) >= sp.damage0.sum()
+    assert r.events is not None and len(r.events) == 0
+
+
+def _position(path):
+    import h5py
+
+    with h5py.File(path) as f:
+        return f["history/tip_position"][...]
