@@ -7,11 +7,11 @@ for rock", Int. J. Rock Mech. Min. Sci. 41:1329-1364):
 
 with the bond modulus E_c and the stiffness ratio kappa chosen per packing:
 
-* square (DESIGN 2.1-2.2): E_c = E, kappa = 1, hence k_n = k_s = E t and nu = 0;
-* hex (DESIGN 6.2, the affine solution is exact): E = 2 sqrt(3) k_n (k_n + k_s) / [t (3 k_n +
+* square (docs/packings.md): E_c = E, kappa = 1, hence k_n = k_s = E t and nu = 0;
+* hex (docs/packings.md, the affine solution is exact): E = 2 sqrt(3) k_n (k_n + k_s) / [t (3 k_n +
   k_s)], nu = (k_n - k_s) / (3 k_n + k_s); inversely k_n = E t / [sqrt(3) (1 - nu)], k_s = k_n
   (1 - 3 nu) / (1 + nu), reachable for 0 <= nu < 1/3 (k_s = 0 leaves the rotations free);
-* random (DESIGN 6.3): a virtual uniaxial test on the packing. E is linear in E_c at fixed
+* random (docs/packings.md): a virtual uniaxial test on the packing. E is linear in E_c at fixed
   kappa and nu depends on kappa only, so one root find of nu(kappa) (Brent's method) and one
   scaling of E_c.
 
@@ -61,7 +61,7 @@ def parallel_bond(packing, E_c, kappa, thickness):
 
 
 def hex_moduli(kn, ks, thickness):
-    """Plane-stress E (Pa) and nu of the triangular lattice of equal discs (DESIGN 6.2)."""
+    """Plane-stress E (Pa) and nu of the triangular lattice of equal discs (docs/packings.md)."""
     E = 2 * math.sqrt(3) * kn * (kn + ks) / (thickness * (3 * kn + ks))
     return E, (kn - ks) / (3 * kn + ks)
 

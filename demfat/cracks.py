@@ -5,7 +5,7 @@ one rule serves every packing.
 
 A bond is *crossed* by a straight crack when its centre-to-centre segment crosses the crack's
 line between the crack's start and its end. A bond's extension length is its facet projected
-on the crack direction e (DESIGN §6.4), l_c = facet_length |t . e|, t = (-n_y, n_x) the facet's
+on the crack direction e (docs/model.md), l_c = facet_length |t . e|, t = (-n_y, n_x) the facet's
 direction: a straight crack of projected length L then crosses bonds whose l_c sum to L in
 any packing, and G per unit l_c is G per unit macroscopic length (K^2/E).
 """
