@@ -14,8 +14,10 @@ import os
 import re
 import tomllib
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 
 from demfat.errors import InputError
@@ -65,7 +67,7 @@ SPECIMEN_KINDS = ("plate", "beam")
 
 
 def param(doc, units="", default=REQUIRED, kind=float, gt=None, ge=None, lt=None, le=None,
-          choices=None, kinds=None, default_doc=None, finite=True):
+          choices=None, kinds=None, default_doc=None, finite=True, check=None):
     """A case key: its documentation, unit, default (REQUIRED if none) and admissible range.
 
     A float key must be finite unless ``finite=False`` (then inf is admitted, e.g. "no
@@ -74,10 +76,13 @@ def param(doc, units="", default=REQUIRED, kind=float, gt=None, ge=None, lt=None
     ``kinds`` (specimen kinds) restricts the key to those specimens: it is refused for the
     others, and required only for them. Such a field holds None when it does not apply.
     ``default_doc`` describes a default computed from other keys (the field then holds None).
+    ``check(where, value)`` replaces the type and range checks (its docstring states the
+    admissible values); a dataclass ``kind`` is an array of tables, each checked as that
+    dataclass.
     """
     meta = dict(doc=doc, units=units, kind=kind, gt=gt, ge=ge, lt=lt, le=le, choices=choices,
                 kinds=kinds, required=default is REQUIRED, default_doc=default_doc,
-                finite=finite and kind is float)
+                finite=finite and kind is float, check=check)
     if kinds is not None:
         return field(default=None if default is REQUIRED else default, metadata=meta)
     if default is REQUIRED:
@@ -159,14 +164,56 @@ class ParisSpec:
     M: float = param("Paris exponent M", "", gt=0, le=100.0)
     K_ref: float = param("reference stress intensity K_ref", "Pa m^0.5", default=1.0, ge=1e-3,
                          le=1e12)
+    dK_th: float = param("threshold: a tip whose dK_eff is below it does not grow (arrests)",
+                         "Pa m^0.5", default=0.0, ge=0, le=1e9)
+    K_c: float = param("toughness: K_max >= K_c at a tip stops the run (unstable fracture)",
+                       "Pa m^0.5", default=math.inf, gt=0, finite=False)
+
+
+def _repeat(where, value):
+    """an integer >= 1 or 'until failure'"""
+    if value == UNTIL_FAILURE or (isinstance(value, int) and not isinstance(value, bool)
+                                  and value >= 1):
+        return value
+    raise CaseError(f"{where}: expected a positive integer or '{UNTIL_FAILURE}', got {value!r}")
+
+
+UNTIL_FAILURE = "until failure"
+
+
+@dataclass(frozen=True, kw_only=True)
+class BlockSpec:
+    cycles: int = param("cycles of the block", "cycles", kind=int, gt=0)
+    max: float = param("peak load of the block: stress (plate) or force (beam)", "Pa or N",
+                       gt=0, le=1e10)
+    R: float | None = param("stress ratio K_min / K_max of the block", default=None, ge=-10,
+                            lt=1, default_doc="[loading] R")
 
 
 @dataclass(frozen=True, kw_only=True)
 class LoadingSpec:
-    sigma: float = param("plate: maximum stress of the 0 -> sigma cycle", "Pa", gt=0,
-                         le=1e10, kinds=PLATE)
-    force: float = param("beam: maximum force F of the 0 -> F cycle at mid-span", "N", gt=0,
-                         le=1e9, kinds=BEAM)
+    sigma: float = param("plate: maximum stress of the reference 0 -> sigma cycle (the load "
+                         "the model is solved under)", "Pa", gt=0, le=1e10, kinds=PLATE)
+    force: float = param("beam: maximum force F of the reference 0 -> F cycle at mid-span",
+                         "N", gt=0, le=1e9, kinds=BEAM)
+    R: float = param("stress ratio K_min / K_max (docs/spectra.md)", default=0.0, ge=-10,
+                     lt=1)
+    walker_gamma: float | None = param("Walker exponent gamma: dK_eff = dK / (1 - R)^(1 - "
+                                       "gamma); omitted: the plain Paris law in dK",
+                                       default=None, gt=0, le=1, default_doc="none (1)")
+    R_negative: str = param("R < 0: 'closed' (the compressive part closes the crack, dK = "
+                            "K_max) or 'counted' (dK = (1 - R) K_max)", default="closed",
+                            kind=str, choices=("closed", "counted"))
+    repeat: int | str = param("passes through the blocks or the history: an integer or "
+                              f"'{UNTIL_FAILURE}'", default=UNTIL_FAILURE, kind=str,
+                              check=_repeat)
+    history: str = param("measured load history, CSV of time, load (the unit of sigma or "
+                         "force), relative to the case file; rainflow-counted into blocks",
+                         default="", kind=str)
+    history_classes: int = param("classes per axis of the history's range-mean binning",
+                                 default=16, kind=int, gt=0, le=1000)
+    block: tuple = param("[[loading.block]] tables: cycles, max, R", default=(),
+                         kind=BlockSpec)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -291,6 +338,49 @@ class Case:
         return self.specimen.width / 2
 
     @property
+    def reference_load(self) -> float:
+        """The load the model is solved under: sigma (plate, Pa) or F (beam, N)."""
+        return self.loading.force if self.is_beam else self.loading.sigma
+
+    @property
+    def history_path(self) -> Path | None:
+        """[loading] history relative to the case file's folder (None: no history)."""
+        if not self.loading.history:
+            return None
+        path = Path(self.loading.history)
+        if path.is_absolute() or self.source.startswith("<"):
+            return path
+        return Path(self.source).parent / path
+
+    @cached_property
+    def spectrum(self):
+        """The loading spectrum (demfat.spectrum.Spectrum) of [loading] and [paris]; None for
+        the paper's 0 -> max cycle. A history is read and rainflow-counted here."""
+        from demfat.spectrum import Spectrum
+
+        lo, pa, ref = self.loading, self.paris, self.reference_load
+        if lo.history:
+            from demfat.loadhistory import count_cycles, read_history_csv
+
+            count = count_cycles(read_history_csv(self.history_path)[1], lo.history_classes)
+            if not np.any(count.range > 0):
+                raise CaseError(f"{self.history_path}: no load cycle counted (the load never "
+                                "changes); empty spectrum")
+            cycles, peak, ratio = count.cycles, count.peak, count.ratio
+        elif lo.block:
+            cycles = [b.cycles for b in lo.block]
+            peak = [b.max for b in lo.block]
+            ratio = [lo.R if b.R is None else b.R for b in lo.block]
+        elif (lo.R, pa.dK_th, pa.K_c, lo.repeat) == (0.0, 0.0, math.inf, UNTIL_FAILURE):
+            return None
+        else:
+            cycles, peak, ratio = [1.0], [ref], [lo.R]
+        repeat = math.inf if lo.repeat == UNTIL_FAILURE else float(lo.repeat)
+        gamma = 1.0 if lo.walker_gamma is None else lo.walker_gamma
+        return Spectrum(np.asarray(cycles, float), np.maximum(peak, 0.0) / ref, ratio, pa.M,
+                        repeat, gamma, lo.R_negative == "counted", pa.dK_th, pa.K_c)
+
+    @property
     def a0_rel(self) -> float:
         return self.specimen.crack_length / self.ref_length
 
@@ -328,6 +418,13 @@ class Case:
                     value = self.fatigue.step_cap
                 if name == "output" and f.name == "path" and not value:
                     value = str(self.output_path)
+                if name == "loading" and f.name == "history" and value:
+                    value = str(self.history_path.resolve())
+                if name == "loading" and f.name == "block":
+                    value = [{k: v for k, v in dataclasses.asdict(b).items() if v is not None}
+                             for b in value]
+                if value is None or (value == [] and f.name == "block"):
+                    continue
                 section[f.name] = value
             out[name] = section
         return out
@@ -337,6 +434,8 @@ class Case:
 
 
 def _kind_name(kind):
+    if dataclasses.is_dataclass(kind):
+        return "an array of tables"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[kind]
 
 
@@ -353,7 +452,7 @@ def _check_value(where, f, value):
     if kind is float:
         value = float(value)
         if math.isnan(value):
-            raise CaseError(f"{where}: expected a number, got nan")
+            raise CaseError(f"{where}: expected a finite number, got nan")
         if meta["finite"] and not math.isfinite(value):
             raise CaseError(f"{where}: expected a finite number, got {value!r}")
     if meta["choices"] and value not in meta["choices"]:
@@ -414,8 +513,22 @@ def _section(source, name, cls, table, specimen_kind=None):
                 raise CaseError(f"{where}: missing; expected {_kind_name(f.metadata['kind'])}"
                                 f"{unit}: {f.metadata['doc']}")
             continue
-        values[key] = _check_value(where, f, table[key])
+        if dataclasses.is_dataclass(f.metadata["kind"]):
+            values[key] = _tables(source, f"{name}.{key}", f.metadata["kind"], table[key])
+        elif f.metadata["check"] is not None:
+            values[key] = f.metadata["check"](where, table[key])
+        else:
+            values[key] = _check_value(where, f, table[key])
     return cls(**values)
+
+
+def _tables(source, name, cls, items):
+    """An array of tables [[name]], each checked as ``cls``; a tuple of them."""
+    if not isinstance(items, list) or not all(isinstance(t, dict) for t in items):
+        raise CaseError(f"{source}: [[{name}]]: expected an array of tables, got {items!r}")
+    if not items:
+        raise CaseError(f"{source}: [[{name}]]: empty spectrum; expected at least one table")
+    return tuple(_section(source, f"{name} #{i}", cls, t) for i, t in enumerate(items, 1))
 
 
 def _whole(source, key, value, d, what):
@@ -557,7 +670,22 @@ def parse_case(text: str, source: str = "<case>") -> Case:
     elif case.packing.kind == "square":
         _check_geometry(source, case)
     _check_limits(source, case)
+    _check_spectrum(source, case)
     return case
+
+
+def _check_spectrum(source, case):
+    """Checks across [loading] and [paris] keys of a spectrum (docs/spectra.md)."""
+    lo, pa = case.loading, case.paris
+    if lo.history and lo.block:
+        raise CaseError(f"{source}: [loading] history and [[loading.block]]: give one "
+                        "spectrum, not both")
+    if lo.history and lo.R != 0.0:
+        raise CaseError(f"{source}: [loading] R = {lo.R:g}: a history gives each counted "
+                        "cycle its own R; remove R")
+    if not pa.K_c > pa.dK_th:
+        raise CaseError(f"{source}: [paris] K_c = {pa.K_c:g} Pa m^0.5 must exceed dK_th = "
+                        f"{pa.dK_th:g} Pa m^0.5")
 
 
 def load_case(path) -> Case:
@@ -573,12 +701,16 @@ def load_case(path) -> Case:
         raise CaseError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
     except OSError as exc:
         raise CaseError(f"{path}: cannot read the case file ({exc.strerror})") from None
-    return parse_case(text, str(path))
+    case = parse_case(text, str(path))
+    case.spectrum  # a history's CSV is read and checked before any work
+    return case
 
 
 def bounds_text(f) -> str:
     """The admissible values of a key in words: type, range with unit, finiteness, choices."""
     m = f.metadata
+    if m["check"] is not None:
+        return m["check"].__doc__
     if m["choices"]:
         return "one of " + ", ".join(f"'{c}'" for c in m["choices"])
     parts = [f"{word} {m[b]:g}" for b, word in (("gt", ">"), ("ge", ">="), ("lt", "<"),

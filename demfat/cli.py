@@ -279,6 +279,29 @@ def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
 
 
 @app.command()
+def spectrum(history: Path = typer.Argument(..., metavar="FILE.csv",
+                                            help="Load history: lines time, load."),
+             out_dir: Path = typer.Option(Path("."), "-o", "--output-dir",
+                                          help="Folder of the figure."),
+             classes: int = typer.Option(16, "--classes", min=1,
+                                         help="Classes per axis of the range-mean binning.")):
+    """Rainflow-count a load history into spectrum blocks: print them and plot them."""
+    from demfat.loadhistory import count_cycles, read_history_csv
+    from demfat.plotting import spectrum_figure
+    from demfat.report import count_table
+
+    def go():
+        time_, load = read_history_csv(history)
+        count = count_cycles(load, classes)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        return count, spectrum_figure(time_, load, count, out_dir / f"{history.stem}_count.png")
+
+    count, figure = _guard(go)
+    typer.echo(count_table(history, count))
+    typer.echo(str(figure))
+
+
+@app.command()
 def calibrate(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case file."),
               data: Path = typer.Argument(..., metavar="DATA.csv",
                                           help="Measured points N, a (SI; a header allowed)."),

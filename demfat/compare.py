@@ -19,6 +19,7 @@ from demfat.compliance import break_sequence
 from demfat.damage import paris_rate
 from demfat.errors import InputError
 from demfat.results import Result, write_group
+from demfat.spectrum import Spectrum
 from demfat.theory import beam_k, beam_theory, plate_theory
 
 #: Crack lengths a/b of the comparison tables.
@@ -59,6 +60,7 @@ class Comparison:
     reference: str  #: "theory" or "compliance"
     rows: list = field(default_factory=list)
     ref_name: str = "b"  #: a is normalised by b (plate) or H (beam)
+    notes: list = field(default_factory=list)  #: lines printed under the table
 
     @property
     def max_dn(self):
@@ -74,7 +76,7 @@ class Comparison:
 
     def as_dict(self):
         return dict(name=self.name, path=self.path, reference=self.reference,
-                    rows=[r.as_dict() for r in self.rows],
+                    rows=[r.as_dict() for r in self.rows], notes=self.notes,
                     summary=dict(max_abs_dN_rel=self.max_dn, max_abs_dratio=self.max_dratio))
 
 
@@ -88,10 +90,17 @@ def beam_dimensions(result: Result):
     return la["effective_depth"], la["effective_span"]
 
 
-def theory_curve(result: Result):
+def result_spectrum(result: Result):
+    """The loading spectrum a result was run under (/input/spectrum), None for 0 -> max."""
+    return None if result.spectrum is None else Spectrum.from_dict(result.spectrum)
+
+
+def theory_curve(result: Result, spectrum=None):
     """The LEFM prediction for the case of a result, from a0 to just past its final crack
     length: Eq. 15-20 (plate), or the beam's Guinea et al. K with the Paris integration and
-    the compliance-based deflection on top of the lattice's intact deflection."""
+    the compliance-based deflection on top of the lattice's intact deflection; under the
+    result's loading spectrum, or ``spectrum`` when given."""
+    spectrum = result_spectrum(result) if spectrum is None else spectrum
     case = result_case(result)
     sp, pa = case.specimen, case.paris
     ref = case.ref_length
@@ -101,9 +110,30 @@ def theory_curve(result: Result):
         return beam_theory(depth, span, sp.thickness, case.loading.force, case.material.E,
                            sp.crack_length, a_end, pa.C, pa.M,
                            result.lattice_attrs["delta_bar_intact"], pa.K_ref,
-                           case.fatigue.N0)
+                           case.fatigue.N0, spectrum=spectrum)
     return plate_theory(ref, sp.height, case.loading.sigma, case.material.E, sp.crack_length,
-                        a_end, pa.C, pa.M, pa.K_ref, n_start=case.fatigue.N0)
+                        a_end, pa.C, pa.M, pa.K_ref, n_start=case.fatigue.N0,
+                        spectrum=spectrum)
+
+
+def spectrum_notes(result: Result, th) -> list:
+    """Lines on the spectrum under the theory table: its blocks and the equivalent constant
+    amplitude s_eq (DESIGN 7.4) with the theory's N at it, for reference."""
+    spectrum = result_spectrum(result)
+    if spectrum is None:
+        return []
+    s_eq, ref, name = spectrum.equivalent_level, result.spectrum["reference_load"], _ref_name(result)
+    lines = [f"spectrum: {len(spectrum.cycles)} blocks, {spectrum.period:g} cycles per pass, "
+             + ("until failure" if spectrum.repeat == np.inf else f"{spectrum.repeat:g} passes"),
+             f"equivalent constant amplitude (R = 0): s_eq = {s_eq:.6g} x the reference load "
+             f"= {s_eq * ref:.6g}"]
+    if len(th.a):
+        a_end = th.a_rel[-1]
+        ref_curve = theory_curve(result, Spectrum.constant(0.0, spectrum.paris_m))
+        n_eq = th.n_start + (float(ref_curve.n_at(a_end)) - th.n_start) / (s_eq ** spectrum.paris_m)
+        lines.append(f"theory N at a/{name} = {a_end:.3f}: {float(th.n_at(a_end)):.6g} under "
+                     f"the spectrum, {n_eq:.6g} at s_eq")
+    return lines
 
 
 def formula_g(result, a):
@@ -142,6 +172,7 @@ def compare_theory(result: Result, write=True) -> Comparison:
     for x in _grid(result):
         n_dem, r_dem = _dem_at(result, x)
         comp.rows.append(Row(x, n_dem, float(th.n_at(x)), r_dem, float(th.delta_ratio_at(x))))
+    comp.notes = spectrum_notes(result, th)
     if write:
         if result_case(result).is_beam:
             k_name, ref, u_name = "Guinea et al. (1998)", "H", "w G da = F du / 2"
@@ -175,9 +206,16 @@ class ComplianceCurve:
     n_cycles: np.ndarray  #: N(a) from the Paris law over the per-contact G (linear between)
     ref_length: float
     g_formula: np.ndarray = None  #: K^2/E of the LEFM formula at a_mid, J/m^2
+    #: Under a spectrum: (spectrum, onset of each block, N0, reference cycles at ``a``); the
+    #: reference cycles are linear in a inside a contact, the spectrum's cycles are not.
+    spectrum: tuple = None
 
     def n_at(self, a_rel):
-        return np.interp(a_rel * self.ref_length, self.a, self.n_cycles)
+        if self.spectrum is None:
+            return np.interp(a_rel * self.ref_length, self.a, self.n_cycles)
+        spectrum, onset, n0, psi = self.spectrum
+        return n0 + _spectrum_cycles(spectrum, onset,
+                                     np.interp(a_rel * self.ref_length, self.a, psi))
 
     def ratio_at(self, a_rel):
         return np.interp(a_rel * self.ref_length, self.a_break, self.ratio_break)
@@ -229,11 +267,38 @@ def compliance_curve(result: Result) -> ComplianceCurve:
     n_cycles = paris_cycles(curve.g, curve.length, e, pa.C, pa.M, pa.K_ref)
     # N0 at the run's initial crack (a partly cracked first contact: the rest of it).
     a_start = float(result.history["a"][0])
-    n_cycles = n_cycles - np.interp(a_start, a_break, n_cycles) + case.fatigue.N0
+    psi = n_cycles - np.interp(a_start, a_break, n_cycles)
+    spectrum, n0 = result_spectrum(result), case.fatigue.N0
+    if spectrum is not None:
+        spectrum = (spectrum, spectrum_onset(spectrum, psi, curve.g * e), n0, psi)
+        n_cycles = n0 + _spectrum_cycles(*spectrum[:2], psi)
+    else:
+        n_cycles = n0 + psi
     dbar0 = result.lattice_attrs["delta_bar_intact"]
     return ComplianceCurve(curve.a_mid, curve.g, _loop_g(result, paths[0]), a_break,
                            dbar0 / curve.delta_bar, a_break, n_cycles, b,
-                           formula_g(result, curve.a_mid))
+                           formula_g(result, curve.a_mid), spectrum)
+
+
+def spectrum_onset(spectrum, psi, g_modulus):
+    """Reference cycles (0 at the run's start) from which each block grows, contact j being
+    crossed at the constant K_j = sqrt(G_j E) (``g_modulus`` = G_j E, ``psi`` at the contact
+    boundaries): the first contact with s_i g_i K_j >= dK_th (inf: none)."""
+    k = np.sqrt(np.asarray(g_modulus, float))
+    onset = np.full(len(spectrum.cycles), np.inf)
+    for i, scale in enumerate(spectrum.level * spectrum.range_factor):
+        above = np.flatnonzero((scale * k > 0) & (scale * k >= spectrum.threshold))
+        if len(above):
+            onset[i] = -np.inf if above[0] == 0 else max(psi[above[0]], 0.0)
+    return onset
+
+
+def _spectrum_cycles(spectrum, onset, psi):
+    """Spectrum cycles of the reference cycles ``psi`` (Spectrum.cycles_to); a point before
+    the run's start (a partly cracked first contact) is placed at the mean rate."""
+    psi = np.asarray(psi, float)
+    return np.where(psi < 0, psi / spectrum.mean_rate_factor,
+                    spectrum.cycles_to(np.maximum(psi, 0.0), onset))
 
 
 def compare_compliance(result: Result, write=True):

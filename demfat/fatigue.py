@@ -19,6 +19,10 @@ contact's extension length l_c (its facet projected on the crack direction; d on
 lattice), and the next tip is the intact contact of largest tensile normal force within 4
 mean diameters of the old tip (``demfat.tipsearch``). The crack length of a tip is
 a = a0 + (l_c of the contacts broken) + a_c.
+
+Under a loading spectrum (``FatigueSettings.spectrum``, docs/spectra.md) each step runs in one
+block (``demfat.blocks``): C times the block's rate factor, the step ending at the block's
+boundary, tips below dK_th not growing; the compiled paper-scheme steps are not used then.
 """
 
 import time
@@ -27,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from demfat import schemes, stepping
+from demfat.blocks import Blocks, SpectrumStop
 from demfat.errors import SingularStiffness, SolverFailure
 from demfat.linalg import DET_MIN
 from demfat.schemes import FinalFracture
@@ -52,7 +57,13 @@ HISTORY = {
     "tip_G": (True, "J/m^2", "energy release rate G used for the step (Sec. 3.2 c, Eq. 8)"),
     "tip_contact": (True, "index", "contact of each tip during the step"),
     "sweeps": (False, "sweeps", "explicit solver sweeps spent on the step (0: implicit)"),
+    "block": (False, "index", "block of the loading spectrum the step ran in (0: constant "
+                              "amplitude)"),
+    "load_factor": (False, "1", "peak load of that block / the reference load (the state "
+                                "and G of the other rows are those of the reference load)"),
 }
+#: History datasets of integers.
+INTEGER_HISTORY = ("tip_contact", "sweeps", "block")
 
 
 @dataclass(frozen=True)
@@ -72,6 +83,7 @@ class FatigueSettings:
     n_max: float = float("inf")
     max_steps: int = 10_000_000
     n_start: float = 0.0  #: N at the initial crack
+    spectrum: object = None  #: demfat.spectrum.Spectrum; None: the reference 0 -> max cycle
 
 
 @dataclass
@@ -99,8 +111,9 @@ class _History:
     def __init__(self, n_tips, size, sink):
         self.size, self.sink, self.n = size, sink, 0
         self.data = {k: np.zeros((size, n_tips) if per_tip else size,
-                                 np.int64 if k in ("tip_contact", "sweeps") else float)
+                                 np.int64 if k in INTEGER_HISTORY else float)
                      for k, (per_tip, _, _) in HISTORY.items()}
+        self.data["load_factor"][:] = 1.0  # rows of the compiled steps: the reference load
 
     def row(self):
         """Index of the next row; the caller fills ``data[name][index]``."""
@@ -135,7 +148,7 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
         status, reason = "complete", loop.run(history)
     except SolverFailure as exc:
         status, reason = "failed", str(exc)
-    except FinalFracture as exc:
+    except (FinalFracture, SpectrumStop) as exc:
         status, reason = "complete", str(exc)
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"
@@ -160,6 +173,7 @@ class _Loop:
         self.t = TipState(specimen, settings.n_start)
         self.search = TipSearch(specimen)
         self.consistent = schemes.Consistent(settings)
+        self.blocks = None if settings.spectrum is None else Blocks(settings.spectrum, settings)
         self.tip_move_time, self.tip_moves, self.last_report = 0.0, 0, 0
         self.ends = np.zeros(specimen.n_tips, np.bool_)
         if self.t.partial.any():
@@ -169,6 +183,8 @@ class _Loop:
         """Append the current state as a history row; returns a / ref_length."""
         t, i, h = self.t, history.row(), history.data
         h["sweeps"][i] = self.solver.take_sweeps()
+        if self.blocks is not None:
+            h["block"][i], h["load_factor"][i] = self.blocks.row()
         return stepping.write_row(t.state, t.counters, t.base, t.tips, dn_step,
                                   self.solver.delta_bar(), self.dbar0, self.sp.ref_length,
                                   _rows(h), _tip_rows(h), h["tip_contact"], i)
@@ -179,7 +195,8 @@ class _Loop:
         self.record(history, 0.0)
         start_contacts(t, self.solver, np.ones(self.sp.n_tips, np.bool_), s.d1)
         while True:
-            event = self.compiled_steps(history) if s.scheme == "paper" else None
+            compiled = s.scheme == "paper" and self.blocks is None
+            event = self.compiled_steps(history) if compiled else None
             if event is None:  # no compiled path for this solver or state: one step here
                 event = self.python_step(history)
             if event == stepping.CONTINUE:
@@ -205,19 +222,28 @@ class _Loop:
 
     def python_step(self, history):
         """One step of either scheme through the Solver interface; returns an event code."""
-        s, t = self.s, self.t
+        s, t, b = self.s, self.t, self.blocks
+        if b is not None and not b.enter(t):  # no tip grows in this block: pass it
+            return self.end_step(history, b.pass_block(t), False)
         if s.scheme == "consistent":
-            dn, p, g, d_new, da_c, solved = self.consistent.step(t, self.solver)
+            dn, p, g, d_new, da_c, solved = self.consistent.step(t, self.solver, b)
         else:
-            dn, p, g, d_new, da_c, solved = schemes.paper(t, self.solver, s)
+            dn, p, g, d_new, da_c, solved = schemes.paper(t, self.solver, s, b)
         ends, any_end = stepping.mark_ends(d_new, BREAK_TOLERANCE)
         if solved is None or any_end:
             self.solver.set_damage(t.tips, d_new)
             solved = t.measure(self.solver, d_new)
         stepping.advance(t.state, t.counters, t.ell, d_new, da_c, p, g, dn, *solved, ends)
+        if b is not None:
+            b.after_step(t)
         if any_end:
             self.ends = ends
             t.close(ends)
+        return self.end_step(history, dn, any_end)
+
+    def end_step(self, history, dn, any_end):
+        """The history row of a step, the stop limits and the event after it."""
+        s, t = self.s, self.t
         a_rel = self.record(history, dn)
         if a_rel >= s.a_rel_max:
             return stepping.A_REL_MAX

@@ -183,30 +183,25 @@ def tip_figure(result):
 
 def read_points(path):
     """Measured (N, a) points from a CSV file (SI units; one header line allowed)."""
-    from demfat.errors import InputError
+    from demfat.csvfile import read_pairs
 
-    path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the data file ({exc.strerror})") from None
-    rows = []
-    for number, line in enumerate(lines, 1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        parts = [p.strip() for p in line.split(",")]
-        try:
-            values = [float(p) for p in parts]
-        except ValueError:
-            if not rows and number == 1:
-                continue  # header
-            raise InputError(f"{path}: line {number}: expected two numbers N, a") from None
-        if len(values) != 2:
-            raise InputError(f"{path}: line {number}: expected two columns N, a")
-        rows.append(values)
-    if not rows:
-        raise InputError(f"{path}: no data rows (expected lines N, a)")
-    return np.array(rows)
+    return read_pairs(path)[0]
+
+
+def spectrum_figure(time, load, count, path):
+    """The load history (top) and its rainflow count (bottom: cycles of each block against
+    its range, coloured by its R); written to ``path``. Loads in the file's own unit."""
+    fig, (top, bottom) = _figure(6.4, 6.0, rows=2)
+    top.plot(time, load, color="0.25", linewidth=0.7)
+    _style(top, "time (unit of the file)", "load (N or Pa)")
+    order = np.argsort(count.range)
+    points = bottom.scatter(count.range[order], count.cycles[order], c=count.ratio[order],
+                            cmap="viridis", s=18, edgecolors="none")
+    bottom.set_yscale("log")
+    _style(bottom, "range of the block (N or Pa)", "counted cycles")
+    fig.colorbar(points, ax=bottom, label="R = min / max")
+    fig.savefig(path, dpi=150)
+    return Path(path)
 
 
 def make_figures(results, figures=FIGURES, out_dir=".", fmt="png", data=None):

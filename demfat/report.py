@@ -19,6 +19,7 @@ def comparison_table(comp, dem_label="DEM", ref_label=None) -> str:
         lines.append(f"  {r.a_rel:5.2f} {r.n_dem:14.6g} {r.n_ref:14.6g} {_pct(r.dn_rel):>9}   "
                      f"{r.ratio_dem:12.4f} {r.ratio_ref:16.4f} {r.dratio:+8.4f}")
     lines.append(summary_line(comp))
+    lines += [f"  {note}" for note in comp.notes]
     return "\n".join(lines)
 
 
@@ -30,6 +31,16 @@ def summary_line(comp) -> str:
     return (f"  summary {comp.name} vs {comp.reference}: max |dN/N| = "
             f"{100 * abs(worst_n.dn_rel):.2f}% (a/{comp.ref_name} = {worst_n.a_rel:.2f}), max "
             f"|d ratio| = {abs(worst_r.dratio):.4f} (a/{comp.ref_name} = {worst_r.a_rel:.2f})")
+
+
+def count_table(path, count) -> str:
+    """The blocks of a rainflow count (demfat.loadhistory.CycleCount), in their order."""
+    lines = [f"{path}: {count.extracted} cycles extracted (rainflow, ASTM E1049), "
+             f"{count.cycles.sum():g} counted (half cycles 0.5) in {len(count.cycles)} blocks",
+             f"  {'block':>5} {'range':>12} {'mean':>12} {'max':>12} {'R':>9} {'cycles':>9}"]
+    lines += [f"  {i:5d} {r:12.5g} {m:12.5g} {p:12.5g} {q:9.4f} {n:9g}" for i, (r, m, p, q, n)
+              in enumerate(zip(count.range, count.mean, count.peak, count.ratio, count.cycles))]
+    return "\n".join(lines)
 
 
 def to_json(items) -> str:

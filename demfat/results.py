@@ -20,7 +20,7 @@ import numpy as np
 
 from demfat import __version__
 from demfat.errors import InputError
-from demfat.fatigue import HISTORY
+from demfat.fatigue import HISTORY, INTEGER_HISTORY
 from demfat.files import result_lock, temporary
 from demfat.frames import FIELDS, Frame
 
@@ -89,6 +89,20 @@ def check_output(path: Path, force: bool, case_source=None) -> None:
                          "writable directory)")
 
 
+def _write_spectrum(group, spectrum, reference_load):
+    """/input/spectrum: the blocks as run (a history as counted) and the spectrum's scalars."""
+    g = group.create_group("spectrum")
+    _dataset(g, "cycles", spectrum.cycles, "cycles", "cycles of each block")
+    _dataset(g, "level", spectrum.level, "1", "peak load of each block / reference load")
+    _dataset(g, "ratio", spectrum.ratio, "1", "stress ratio R = K_min / K_max of each block")
+    _dataset(g, "max", spectrum.level * reference_load, "Pa or N",
+             "peak load of each block (stress of a plate, force of a beam)")
+    _dataset(g, "rate_factor", spectrum.rate_factor, "1",
+             "phi = (s g(R))^M: Paris rate of the block / rate of the reference cycle")
+    g.attrs.update({k: v for k, v in spectrum.as_dict().items() if np.ndim(v) == 0},
+                   reference_load=reference_load, equivalent_level=spectrum.equivalent_level)
+
+
 class ResultWriter:
     """Writes one run's results file atomically (temporary file, then rename)."""
 
@@ -115,10 +129,12 @@ class ResultWriter:
         _text(inp, "case_toml", case.text)
         _text(inp, "resolved_toml", case.resolved_toml())
         inp.attrs["source"] = str(case.source)
+        if case.spectrum is not None:
+            _write_spectrum(inp, case.spectrum, case.reference_load)
         self._history = f.create_group("history")
         for name, (per_tip, units, description) in HISTORY.items():
             shape = (0, n_tips) if per_tip else (0,)
-            dtype = np.int64 if name in ("tip_contact", "sweeps") else np.float64
+            dtype = np.int64 if name in INTEGER_HISTORY else np.float64
             ds = self._history.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:],
                                               dtype=dtype, chunks=(4096,) + shape[1:],
                                               fletcher32=True)
@@ -220,6 +236,7 @@ class Result:
     resolved_toml: str
     crack_paths: list
     stamp: tuple = ()  #: (inode, size, mtime) when read: a rewrite checks it is still that file
+    spectrum: dict | None = None  #: /input/spectrum datasets and attributes, if any
 
     @property
     def name(self) -> str:
@@ -281,6 +298,9 @@ def open_result(path, require_complete=True) -> Result:
             _check_layout(path, f)
             data = _read_all(f)
             lattice_attrs = {k: _plain(v) for k, v in f["lattice"].attrs.items()}
+            sp = f["input"].get("spectrum")
+            spectrum = None if sp is None else dict(
+                {k: _plain(v) for k, v in sp.attrs.items()}, **{k: v[()] for k, v in sp.items()})
     except InputError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError) as exc:
@@ -293,7 +313,7 @@ def open_result(path, require_complete=True) -> Result:
                   key=lambda s: int(s.rsplit("tip", 1)[1]))
     return Result(path, attrs, history, lattice, lattice_attrs,
                   _read_text(data["input/case_toml"]), _read_text(data["input/resolved_toml"]),
-                  [data[k] for k in tips], stamp)
+                  [data[k] for k in tips], stamp, spectrum)
 
 
 #: Datasets every result must hold besides the history (the results contract of docs/results.md).

@@ -65,16 +65,37 @@ def paper_rtol(settings):
     return settings.rtol if settings.step_control == "adaptive" else 0.0
 
 
-def paper(tips, solver, s):
+def paper(tips, solver, s, blocks=None):
     """Sec. 3.2 (a)-(f) as written: explicit rates, Eq. 14 increment. Returns dN, p, G, the
-    new damage, da_c and None (the solve after the step is the caller's)."""
-    out = paper_step(tips.prev_delta, tips.prev_force, tips.delta, tips.force, tips.k0,
-                     tips.da_c, tips.a_c, tips.D, tips.stale != 0.0, tips.p, tips.g,
-                     tips.sp.thickness, tips.ell, s.modulus, s.paris_c, s.paris_m, s.k_ref,
-                     s.dD_max, s.n_max - tips.n_cycles, paper_rtol(s))
+    new damage, da_c and None (the solve after the step is the caller's). Under a loading
+    spectrum (``blocks``, demfat.blocks.Blocks) only the block's growing tips step, with C
+    times the block's rate factor, to the block's end at the latest."""
+    k, c, cap = slice(None), s.paris_c, s.n_max - tips.n_cycles
+    if blocks is not None:
+        k, c, cap = blocks.growing, blocks.paris_c, blocks.dn_cap(tips.n_cycles)
+    out = paper_step(tips.prev_delta[k], tips.prev_force[k], tips.delta[k], tips.force[k],
+                     tips.k0[k], tips.da_c[k], tips.a_c[k], tips.D[k], (tips.stale != 0.0)[k],
+                     tips.p[k], tips.g[k], tips.sp.thickness, tips.ell[k], s.modulus, c,
+                     s.paris_m, s.k_ref, s.dD_max, cap, paper_rtol(s))
+    if blocks is not None:
+        p, g, d_new, da_c, _ = blocks.spread(tips, out[3], out[4], p=out[1], g=out[2])
+        out = (out[0], p, g, d_new, da_c)
     if not out[0] >= 0:
         raise FinalFracture(unstable_reason(tips, solver, out[1], out[2]))
     return out + (None,)
+
+
+def _increment(tips, p, g, dn_target, s, blocks):
+    """``consistent_increment`` of the tips that grow (all without a spectrum); the others
+    keep their damage."""
+    if blocks is None:
+        return consistent_increment(tips.a_c, tips.D, p, g, tips.ell, s.modulus, s.paris_c,
+                                    s.paris_m, s.k_ref, s.dD_max, dn_target)
+    k = blocks.growing
+    dn, d_new, da_c, lands = consistent_increment(
+        tips.a_c[k], tips.D[k], p[k], g[k], tips.ell[k], s.modulus, blocks.paris_c, s.paris_m,
+        s.k_ref, s.dD_max, dn_target)
+    return (dn,) + blocks.spread(tips, d_new, da_c, lands)[2:]
 
 
 class Consistent:
@@ -88,25 +109,26 @@ class Consistent:
         """A new contact: the next step is sized by dD_max and the landing alone."""
         self.dn_next = np.inf
 
-    def step(self, tips, solver):
-        """One step; returns dN, p and G used, the new damage, da_c and the solved
-        (F, delta, k0) at that damage."""
+    def step(self, tips, solver, blocks=None):
+        """One step (under a loading spectrum's ``blocks``, of its growing tips); returns dN,
+        p and G used, the new damage, da_c and the solved (F, delta, k0) at that damage."""
         s, w = self.s, tips.sp.thickness
         p_use = np.where(tips.fresh, tips.p_init, tips.p_secant)
         g_use = np.where(tips.fresh, tips.g_init, tips.g_secant)
-        dn_target = min(self.dn_next, s.n_max - tips.n_cycles)
+        cap = s.n_max - tips.n_cycles if blocks is None else blocks.dn_cap(tips.n_cycles)
+        dn_target = min(self.dn_next, cap)
         last_err = np.inf
         for attempt in range(12):
-            dn, d_new, da_c, lands = consistent_increment(
-                tips.a_c, tips.D, p_use, g_use, tips.ell, s.modulus, s.paris_c, s.paris_m,
-                s.k_ref, s.dD_max, dn_target)
+            dn, d_new, da_c, lands = _increment(tips, p_use, g_use, dn_target, s, blocks)
             if not dn >= 0:
                 raise FinalFracture(unstable_reason(tips, solver, p_use, g_use))
             d_new[lands] = 1.0
             solver.set_damage(tips.tips, d_new)
             force, delta, k0 = tips.measure(solver, d_new)
-            p_new = -k0 * (delta - tips.delta) / (force - tips.force)  # Sec. 3.2 (a)
-            g_new = 0.5 * np.abs(tips.delta * force - delta * tips.force) / (w * da_c)  # (b, c)
+            with np.errstate(divide="ignore", invalid="ignore"):  # a tip that did not grow
+                p_new = -k0 * (delta - tips.delta) / (force - tips.force)  # Sec. 3.2 (a)
+                g_new = 0.5 * np.abs(tips.delta * force - delta * tips.force) / (
+                    w * da_c)  # (b, c)
             # A step too small to measure on (a tip finishing its contact) keeps the values
             # it used: its secant p and G would be the solver's round-off or residual.
             small = d_new - tips.D < MIN_MEASURED_DD

@@ -127,7 +127,8 @@ def fatigue_settings(case: Case) -> FatigueSettings:
     return FatigueSettings(modulus=case.material.E, paris_c=pa.C, paris_m=pa.M, k_ref=pa.K_ref,
                            d1=fa.D1, dD_max=fa.step_cap, scheme=fa.scheme,
                            step_control=fa.step_control, rtol=fa.rtol, a_rel_max=fa.a_rel_max,
-                           n_max=fa.N_max, max_steps=fa.max_steps, n_start=fa.N0)
+                           n_max=fa.N_max, max_steps=fa.max_steps, n_start=fa.N0,
+                           spectrum=case.spectrum)
 
 
 def intact_delta_bar(solver, specimen) -> float:
@@ -181,6 +182,7 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
     path = Path(output) if output is not None else case.output_path
     check_output(path, force, case.source)
     check_first_rate(case)
+    case.spectrum  # a history's CSV is read and checked before any file is written
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -245,7 +247,7 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
         if case.output.frames:
             frames = FrameRecorder(specimen, case.output.frames, writer.add_frame)
             frames.start(solver, case.fatigue.N0)
-        outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
+        outcome = run_fatigue(specimen, solver, settings, dbar0,
                               on_records=on_records, on_progress=on_progress,
                               should_stop=should_stop, on_tip_move=frames)
         if frames is not None and outcome.status == "complete":

@@ -10,6 +10,9 @@ Single-edge-notched beam in three-point bending under a 0 -> F cycle: K of Guine
 deflection from the analogue of Eq. 18-20, w G da = F du / 2 with G = K^2/E, integrated from
 a = 0 on top of an uncracked deflection given by the caller (the lattice's own intact value:
 no closed form includes the load point's local indentation).
+
+Under a loading spectrum (demfat.spectrum) both are integrated block by block with the same
+rate factors and threshold as the DEM loop (``paris_cycles``).
 """
 
 from dataclasses import dataclass
@@ -60,8 +63,33 @@ class TheoryCurve:
         return np.interp(a_rel, self.a_rel, self.delta_ratio)
 
 
+def paris_cycles(a, k, paris_c, paris_m, k_ref=1.0, n_start=0.0, spectrum=None):
+    """N at the crack lengths ``a`` (ascending from a0, m) with K(a) = ``k`` of the reference
+    load, and the points to keep (False beyond final fracture, arrest or the spectrum's end).
+
+    psi(a) = int_a0^a da' / (C (K/K_ref)^M) (Eq. 15, composite Simpson rule) is N of the
+    reference 0 -> max cycle. Under a spectrum, block i multiplies the rate by phi_i and
+    grows only once s_i g_i K >= dK_th (K increases with a here, so that is psi >= the psi
+    at that crossing); ``Spectrum.cycles_to`` turns psi into the spectrum's cycles. Points
+    with K_max = s_max K >= K_c are dropped (unstable fracture).
+    """
+    rate = paris_c * (np.asarray(k) / k_ref) ** paris_m
+    psi = cumulative_simpson(1.0 / rate, x=a, initial=0.0)
+    if spectrum is None:
+        return n_start + psi, np.ones(len(a), bool)
+    onset = np.full(len(spectrum.cycles), -np.inf)
+    if spectrum.threshold > 0:
+        scale = spectrum.level * spectrum.range_factor
+        k_on = np.divide(spectrum.threshold, scale, out=np.full(len(scale), np.inf),
+                         where=scale > 0)
+        onset = np.interp(k_on, k, psi, left=-np.inf, right=np.inf)
+    n_cycles = n_start + spectrum.cycles_to(psi, onset)
+    keep = np.isfinite(n_cycles) & (spectrum.level.max() * np.asarray(k) < spectrum.toughness)
+    return n_cycles, keep
+
+
 def plate_theory(b, h, sigma, modulus, a0, a_end, paris_c, paris_m, k_ref=1.0,
-                 points=4001, n_start=0.0) -> TheoryCurve:
+                 points=4001, n_start=0.0, spectrum=None) -> TheoryCurve:
     """Eq. 15-20 for the plate, integrated in a on a fine grid (composite Simpson rule).
 
     N(a) = int_a0^a da' / (C (K/K_ref)^M)    (Eq. 15 with Eq. 17)
@@ -69,6 +97,8 @@ def plate_theory(b, h, sigma, modulus, a0, a_end, paris_c, paris_m, k_ref=1.0,
 
     The paper advances a = a + (da/dN) dN explicitly; this is the limit of that scheme as
     dN -> 0. The integrand of delta_bar behaves as a near 0, so both integrals are smooth.
+    ``spectrum``: N under a loading spectrum (``paris_cycles``); delta_bar stays that of the
+    reference load.
     """
     if not 0 <= a0 < a_end < b:
         raise ValueError("plate_theory needs 0 <= a0 < a_end < b")
@@ -80,9 +110,9 @@ def plate_theory(b, h, sigma, modulus, a0, a_end, paris_c, paris_m, k_ref=1.0,
     slope = lambda a: 4.0 * plate_k(a, b, sigma) ** 2 / (modulus * sigma * 2 * b)  # Eq. 20
     du0 = cumulative_simpson(slope(a_lo), x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
     du = du_uncracked + du0 + cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
-    rate = paris_c * (plate_k(a_hi, b, sigma) / k_ref) ** paris_m  # Eq. 15
-    n_cycles = n_start + cumulative_simpson(1.0 / rate, x=a_hi, initial=0.0)
-    return TheoryCurve(a_hi, n_cycles, du, du_uncracked, b, n_start)
+    n_cycles, keep = paris_cycles(a_hi, plate_k(a_hi, b, sigma), paris_c, paris_m, k_ref,
+                                  n_start, spectrum)
+    return TheoryCurve(a_hi[keep], n_cycles[keep], du[keep], du_uncracked, b, n_start)
 
 
 def senb_factor(alpha, beta):
@@ -119,10 +149,12 @@ def beam_k(a, depth, span, thickness, force):
 
 
 def beam_theory(depth, span, thickness, force, modulus, a0, a_end, paris_c, paris_m,
-                delta_bar_uncracked, k_ref=1.0, n_start=0.0, points=4001) -> TheoryCurve:
+                delta_bar_uncracked, k_ref=1.0, n_start=0.0, points=4001,
+                spectrum=None) -> TheoryCurve:
     """Paris integration and compliance-based deflection of the three-point-bend beam.
 
-    N(a) = n_start + int_a0^a da' / (C (K/K_ref)^M)    (Eq. 15, K from ``beam_k``)
+    N(a) = n_start + int_a0^a da' / (C (K/K_ref)^M)    (Eq. 15, K from ``beam_k``; a
+    ``spectrum``: ``paris_cycles``)
     delta_bar(a) = delta_bar_uncracked + int_0^a 2 w K^2 / (E F) da'    (w G da = F du / 2)
     """
     if not 0 <= a0 < a_end < depth:
@@ -134,9 +166,9 @@ def beam_theory(depth, span, thickness, force, modulus, a0, a_end, paris_c, pari
     a_hi = np.linspace(a0, a_end, points)
     du0 = cumulative_simpson(slope(a_lo), x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
     du = delta_bar_uncracked + du0 + cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
-    rate = paris_c * (k(a_hi) / k_ref) ** paris_m
-    n_cycles = n_start + cumulative_simpson(1.0 / rate, x=a_hi, initial=0.0)
-    return TheoryCurve(a_hi, n_cycles, du, delta_bar_uncracked, depth, n_start)
+    n_cycles, keep = paris_cycles(a_hi, k(a_hi), paris_c, paris_m, k_ref, n_start, spectrum)
+    return TheoryCurve(a_hi[keep], n_cycles[keep], du[keep], delta_bar_uncracked, depth,
+                       n_start)
 
 
 def sent_factor(alpha):
