@@ -247,7 +247,7 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
         if case.output.frames:
             frames = FrameRecorder(specimen, case.output.frames, writer.add_frame)
             frames.start(solver, case.fatigue.N0)
-        outcome = run_fatigue(specimen, solver, settings, dbar0,
+        outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress,
                               should_stop=should_stop, on_tip_move=frames)
         if frames is not None and outcome.status == "complete":

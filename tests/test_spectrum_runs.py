@@ -4,7 +4,7 @@ rainflow-counted histories, against the reference-load runs and the LEFM theory.
 import numpy as np
 import pytest
 
-from conftest import CASES, history, one_line_error, run_cli
+from conftest import CASES, crack_line, history, one_line_error, run_cli
 from demfat.case import load_case, parse_case
 from demfat.simulation import run_case
 from demfat.spectrum import Spectrum
@@ -116,7 +116,7 @@ def test_one_tip_arrested_the_other_grows(plate_factory, scheme):
     from demfat.solvers.implicit import ImplicitSolver
 
     sp = plate_factory(4e-3)
-    right = sp.crack_lines[1]
+    right = crack_line(sp, 1)
     damage0 = sp.damage0.copy()
     damage0[right[2]] = 0.0
     sp = dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
@@ -126,7 +126,7 @@ def test_one_tip_arrested_the_other_grows(plate_factory, scheme):
     rows = []
     out = run_fatigue(sp, ImplicitSolver.for_specimen(sp), FatigueSettings(
         10e9, 1e-12, M, 1.0, scheme=scheme, a_rel_max=0.3, spectrum=spectrum,
-        dD_max=0.05), sp.intact_delta_bar(), on_records=rows.append)
+        dD_max=0.05), sp.delta_bar_intact, on_records=rows.append)
     h = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     assert out.status == "complete", out.stop_reason
     assert len(out.crack_paths[0]) >= 1 and out.crack_paths[1] == []
