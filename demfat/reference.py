@@ -41,7 +41,7 @@ def _default(f):
         return f'`"{value}"`'
     if isinstance(value, bool):
         return f"`{str(value).lower()}`"
-    if value is None:
+    if value is None or value == ():
         return "–"
     return f"`{_number(value)}`"
 
@@ -59,12 +59,25 @@ def case_reference() -> str:
         lines += ["", f"## [{name}]", "",
                   "| key | default | admissible values | specimen kinds | meaning |",
                   "|---|---|---|---|---|"]
+        lines += _rows(dataclasses.fields(cls))
         for f in dataclasses.fields(cls):
-            meta = f.metadata
-            kinds = ", ".join(meta["kinds"]) if meta["kinds"] else "all"
-            row = (f"`{f.name}`", _default(f), schema.bounds_text(f), kinds, meta["doc"])
-            lines.append("| " + " | ".join(_cell(c) for c in row) + " |")
+            if dataclasses.is_dataclass(f.metadata["kind"]):  # an array of tables
+                lines += ["", f"### [[{name}.{f.name}]]", "",
+                          "| key | default | admissible values | specimen kinds | meaning |",
+                          "|---|---|---|---|---|"]
+                lines += _rows(dataclasses.fields(f.metadata["kind"]))
     return "\n".join(lines) + "\n"
+
+
+def _rows(fields):
+    """Table rows of the keys ``fields``."""
+    rows = []
+    for f in fields:
+        meta = f.metadata
+        kinds = ", ".join(meta["kinds"]) if meta["kinds"] else "all"
+        row = (f"`{f.name}`", _default(f), schema.bounds_text(f), kinds, meta["doc"])
+        rows.append("| " + " | ".join(_cell(c) for c in row) + " |")
+    return rows
 
 
 def write_reference(path, text) -> None:
