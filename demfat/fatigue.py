@@ -194,19 +194,15 @@ class _Loop:
         t.force, t.delta, t.k0 = t.measure(self.solver)
         self.record(history, 0.0)
         start_contacts(t, self.solver, np.ones(self.sp.n_tips, np.bool_), s.d1)
+        compiled = s.scheme == "paper" and self.blocks is None
         while True:
-            compiled = s.scheme == "paper" and self.blocks is None
             event = self.compiled_steps(history) if compiled else None
             if event is None:  # no compiled path for this solver or state: one step here
                 event = self.python_step(history)
             if event == stepping.CONTINUE:
                 continue
-            if event == stepping.A_REL_MAX:
-                return f"{self.sp.a_rel_name} reached a_rel_max = {s.a_rel_max:g}"
-            if event == stepping.N_MAX:
-                return f"N reached N_max = {s.n_max:g}"
-            if event == stepping.MAX_STEPS:
-                return f"step count reached max_steps = {s.max_steps}"
+            if event != stepping.TIP_BREAKS:
+                return _limit_reason(event, self.sp, s)
             reason = self.advance_tips(self.ends)
             if reason:
                 return reason
@@ -317,6 +313,15 @@ class _Loop:
         start_contacts(t, self.solver, ends, self.s.d1)
         self.consistent.reset()
         return None
+
+
+def _limit_reason(event, specimen, s):
+    """The stop reason of a stop limit's event."""
+    if event == stepping.A_REL_MAX:
+        return f"{specimen.a_rel_name} reached a_rel_max = {s.a_rel_max:g}"
+    if event == stepping.N_MAX:
+        return f"N reached N_max = {s.n_max:g}"
+    return f"step count reached max_steps = {s.max_steps}"
 
 
 def _rows(h):
