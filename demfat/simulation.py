@@ -140,7 +140,7 @@ def fatigue_settings(case: Case) -> FatigueSettings:
                            d1=fa.D1, dD_max=fa.step_cap, scheme=fa.scheme,
                            step_control=fa.step_control, rtol=fa.rtol, a_rel_max=fa.a_rel_max,
                            n_max=fa.N_max, max_steps=fa.max_steps, n_start=fa.N0,
-                           tip_radius=fa.tip_radius)
+                           tip_radius=fa.tip_radius, spectrum=case.spectrum)
 
 
 def intact_delta_bar(solver, specimen) -> float:
@@ -194,6 +194,7 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
     path = Path(output) if output is not None else case.output_path
     check_output(path, force, case.source)
     check_first_rate(case)
+    case.spectrum  # a history's CSV is read and checked before any file is written
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
