@@ -61,7 +61,7 @@ LENGTH_MAX = 1e3
 NAME_MAX = 255 - len("_calibrated.h5") - TEMP_SUFFIX_MAX
 
 #: Specimen kinds; keys marked with ``kinds`` belong to those kinds only.
-SPECIMEN_KINDS = ("plate", "beam")
+SPECIMEN_KINDS = ("plate", "beam", "mt", "ct", "polygon")
 
 
 def param(doc, units="", default=REQUIRED, kind=float, gt=None, ge=None, lt=None, le=None,
@@ -92,13 +92,18 @@ class CaseInfo:
 
 
 PLATE, BEAM = ("plate",), ("beam",)
+#: Specimens under a uniform stress sigma on top and bottom, and those with a width W.
+TENSION, WIDE = ("plate", "mt"), ("plate", "mt", "ct")
+#: Specimens with one straight initial crack of length crack_length.
+CRACKED = ("plate", "beam", "mt", "ct")
 
 
 @dataclass(frozen=True, kw_only=True)
 class SpecimenSpec:
     kind: str = param("specimen type", kind=str, choices=SPECIMEN_KINDS)
-    width: float = param("plate width 2b", "m", gt=0, le=LENGTH_MAX, kinds=PLATE)
-    height: float = param("plate height h", "m", gt=0, le=LENGTH_MAX, kinds=PLATE)
+    width: float = param("width: plate 2b (SENT: W), mt W, ct W (load line to back face; the "
+                         "specimen is 1.25 W wide)", "m", gt=0, le=LENGTH_MAX, kinds=WIDE)
+    height: float = param("plate and mt: height h", "m", gt=0, le=LENGTH_MAX, kinds=TENSION)
     depth: float = param("beam depth H", "m", gt=0, le=LENGTH_MAX, kinds=BEAM)
     span: float = param("beam span S, support to support", "m", gt=0, le=LENGTH_MAX,
                         kinds=BEAM)
@@ -106,9 +111,12 @@ class SpecimenSpec:
                           gt=0, le=LENGTH_MAX, kinds=BEAM)
     thickness: float = param("out-of-plane thickness w", "m", ge=1e-6, le=LENGTH_MAX)
     crack_length: float = param("initial crack length a0 (plate: of each edge crack; beam: "
-                                "from the bottom at mid-span)", "m", ge=0, le=LENGTH_MAX)
-    crack_edges: str = param("edges with an initial crack", default="double", kind=str,
-                             choices=("double",), kinds=PLATE)
+                                "from the bottom at mid-span; mt: half-length a of the "
+                                "central crack; ct: from the load line)", "m", ge=0,
+                                le=LENGTH_MAX, kinds=CRACKED)
+    crack_edges: str = param("plate: 'double' (DENT, both side edges) or 'single' (SENT, the "
+                             "left edge)", default="double", kind=str,
+                             choices=("double", "single"), kinds=PLATE)
     platen_width: float = param("beam: width of the loading platen at the top centre; the load "
                                 "is shared by the top particles under it", "m", default=None,
                                 gt=0, le=LENGTH_MAX, kinds=BEAM, default_doc="2 d")
@@ -116,6 +124,19 @@ class SpecimenSpec:
                              "contact from a_c0 = a0 - n d (the paper: 2.85); omitted: measured "
                              "on the model", "", default=None, gt=-1, le=1e6, kinds=BEAM,
                              default_doc="measured")
+    outline: list = param("polygon: outline vertices [[x, y], ...] in order", "m",
+                          kind=list, kinds=("polygon",))
+    holes: list = param("polygon: holes, each a list of vertices [[x, y], ...]", "m",
+                        default=(), kind=list, kinds=("polygon",), default_doc="none")
+    cracks: list = param("polygon: initial cracks, each a segment [[x0, y0], [x1, y1]] from "
+                         "its start to its tip", "m", kind=list, kinds=("polygon",))
+    regions: dict = param("polygon: named boxes [x0, y0, x1, y1] (m) with a force = [F_x, "
+                          "F_y] (N, shared by the particles inside) or fixed = ['x', 'y', "
+                          "'theta'] (their dofs held); see docs/specimens.md", "", kind=dict,
+                          kinds=("polygon",))
+    ref_length: float = param("polygon: length that normalises a (a_rel = a / ref_length)",
+                              "m", default=None, gt=0, le=LENGTH_MAX, kinds=("polygon",),
+                              default_doc="outline width")
 
 
 #: [packing] keys of random packings only.
@@ -163,10 +184,10 @@ class ParisSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class LoadingSpec:
-    sigma: float = param("plate: maximum stress of the 0 -> sigma cycle", "Pa", gt=0,
-                         le=1e10, kinds=PLATE)
-    force: float = param("beam: maximum force F of the 0 -> F cycle at mid-span", "N", gt=0,
-                         le=1e9, kinds=BEAM)
+    sigma: float = param("plate, mt: maximum stress of the 0 -> sigma cycle", "Pa", gt=0,
+                         le=1e10, kinds=TENSION)
+    force: float = param("beam: maximum force F of the 0 -> F cycle at mid-span; ct: the pin "
+                         "force P", "N", gt=0, le=1e9, kinds=("beam", "ct"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -280,24 +301,58 @@ class Case:
         return 2 * self.packing.diameter if w is None else w
 
     @property
-    def ref_length(self) -> float:
-        """Length that normalises a: b = width/2 (plate) or the effective depth H (beam), m."""
+    def box(self) -> tuple:
+        """(width, height) of the box the packing fills, m: the plate's and M(T)'s, C(T)'s
+        1.25 W x 1.2 W of ASTM E647, the beam's length x depth, the polygon's bounding box."""
+        sp = self.specimen
         if self.is_beam:
-            return round(self.specimen.depth / self.packing.diameter) * self.packing.diameter
-        return self.specimen.width / 2
+            return sp.length, sp.depth
+        if sp.kind == "ct":
+            return 1.25 * sp.width, 1.2 * sp.width
+        if sp.kind == "polygon":
+            xy = [v for v in sp.outline]
+            xs, ys = [float(v[0]) for v in xy], [float(v[1]) for v in xy]
+            return max(xs) - min(xs), max(ys) - min(ys)
+        return sp.width, sp.height
+
+    @property
+    def ref_length(self) -> float:
+        """Length that normalises a, m: b = width/2 (DENT plate), W (SENT plate, C(T)), W/2
+        (M(T), a being the half-length, so a_rel = 2a/W), the effective depth H (beam), the
+        polygon's ref_length (default the outline's width)."""
+        sp = self.specimen
+        if self.is_beam:
+            return round(sp.depth / self.packing.diameter) * self.packing.diameter
+        if sp.kind == "polygon":
+            return sp.ref_length if sp.ref_length is not None else self.box[0]
+        if sp.kind == "ct" or (sp.kind == "plate" and sp.crack_edges == "single"):
+            return sp.width
+        return sp.width / 2
+
+    @property
+    def a_rel_name(self) -> str:
+        """How a / ref_length is named."""
+        sp = self.specimen
+        if sp.kind == "plate":
+            return "a/W" if sp.crack_edges == "single" else "a/b"
+        return {"beam": "a/H", "mt": "2a/W", "ct": "a/W"}.get(sp.kind, "a/L_ref")
 
     @property
     def a0_rel(self) -> float:
-        return self.specimen.crack_length / self.ref_length
+        sp = self.specimen
+        if sp.kind == "polygon":
+            return max(math.dist(*c) for c in sp.cracks) / self.ref_length
+        return sp.crack_length / self.ref_length
 
     @property
     def n_particles(self) -> int:
         sp, d = self.specimen, self.packing.diameter
         if self.is_beam:
             return round(sp.depth / d) * 2 * round(sp.length / (2 * d))
+        width, height = self.box
         if self.packing.kind != "square":  # estimate: hex 0.907, random about 0.82 dense
-            return round(0.907 * sp.width * sp.height / (math.pi * d * d / 4))
-        return round(sp.width / d) * round(sp.height / d)
+            return round(0.907 * width * height / (math.pi * d * d / 4))
+        return round(width / d) * round(height / d)
 
     def resolved(self) -> dict:
         """The case with every default filled in, as a TOML-ready dict (only the keys of the
@@ -333,7 +388,8 @@ class Case:
 
 
 def _kind_name(kind):
-    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[kind]
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false",
+            list: "a list", dict: "a table"}[kind]
 
 
 def _check_value(where, f, value):
@@ -342,7 +398,7 @@ def _check_value(where, f, value):
     ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if kind is float \
         else (isinstance(value, int) and not isinstance(value, bool)) if kind is int \
         else isinstance(value, bool) if kind is bool \
-        else isinstance(value, str)
+        else isinstance(value, kind)
     if not ok:
         raise CaseError(f"{where}: expected {_kind_name(kind)}, got {value!r} "
                         f"({type(value).__name__})")
@@ -435,7 +491,11 @@ def _check_geometry(source, case):
     if n_rows < 2:
         raise CaseError(f"{source}: [specimen] height = {sp.height:g} m holds {n_rows} particle "
                         f"row(s); at least 2 are needed (height >= {2 * d:g} m)")
-    if not sp.crack_length < b or 2 * n0 >= n_cols:
+    if sp.crack_edges == "single":
+        if not n0 < n_cols:
+            raise CaseError(f"{source}: [specimen] crack_length = {sp.crack_length:g} m leaves "
+                            f"no intact ligament; expected a0 < W = {sp.width:g} m")
+    elif not sp.crack_length < b or 2 * n0 >= n_cols:
         raise CaseError(f"{source}: [specimen] crack_length = {sp.crack_length:g} m leaves no "
                         f"intact ligament; expected a0 < b = {b:g} m with at least one intact "
                         f"contact between the two cracks (a0 <= {(n_cols - 1) // 2 * d:g} m)")
@@ -463,23 +523,23 @@ def _check_packing(source, case, table):
             check_nu(kind, m.nu)
         except InputError as exc:
             raise CaseError(f"{source}: {exc}") from None
-    if kind != "square" and not case.is_beam:
+    if kind != "square" and case.specimen.kind == "plate":
         sp, d = case.specimen, case.packing.diameter
         if min(sp.width, sp.height) < 4 * d:
             raise CaseError(f"{source}: [specimen] width and height: expected at least 4 "
                             f"diameters ({4 * d:g} m) for a {kind} packing")
-        if not sp.crack_length < sp.width / 2:
+        if not sp.crack_length < case.ref_length:
             raise CaseError(f"{source}: [specimen] crack_length = {sp.crack_length:g} m leaves "
-                            f"no intact ligament; expected a0 < b = {sp.width / 2:g} m")
+                            f"no intact ligament; expected a0 < {case.a_rel_name[2:]} = "
+                            f"{case.ref_length:g} m")
         _check_size(source, d, case.n_particles, sp.width * sp.height)
 
 
 def _check_limits(source, case):
     """Checks common to every specimen: the stop limit beyond a0 and a usable case name."""
-    ref = "H" if case.is_beam else "b"
     if not case.fatigue.a_rel_max > case.a0_rel:
         raise CaseError(f"{source}: [fatigue] a_rel_max = {case.fatigue.a_rel_max:g} must exceed "
-                        f"the initial a0/{ref} = {case.a0_rel:.4g}")
+                        f"the initial {case.a_rel_name.replace('a', 'a0', 1)} = {case.a0_rel:.4g}")
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", case.case.name):
         raise CaseError(f"{source}: [case] name = {case.case.name!r}: expected letters, digits "
                         "and _ . + - only (it names the result file)")
@@ -543,13 +603,20 @@ def parse_case(text: str, source: str = "<case>") -> Case:
     kind = table.get("kind") if isinstance(table, dict) else None
     kind = kind if kind in SPECIMEN_KINDS else None  # else [specimen] kind's own check fails
     for name, cls in SECTIONS.items():
-        if name not in data and name not in OPTIONAL_SECTIONS:
+        if name not in data and name not in OPTIONAL_SECTIONS and not (
+                name == "loading" and kind == "polygon"):  # its loads are its regions
             raise CaseError(f"{source}: [{name}]: missing table")
         parts[name] = _section(source, name, cls, data.get(name, {}), kind)
     case = Case(**parts, source=source, text=text)
     _check_packing(source, case, data.get("packing", {}))
     if case.is_beam:
         _check_beam_geometry(source, case)
+    elif case.specimen.kind != "plate":
+        from demfat.specimens import check_geometry
+
+        check_geometry(case)
+        _check_size(source, case.packing.diameter, case.n_particles,
+                    case.box[0] * case.box[1])
     elif case.packing.kind == "square":
         _check_geometry(source, case)
     _check_limits(source, case)

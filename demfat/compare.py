@@ -59,6 +59,7 @@ class Comparison:
     reference: str  #: "theory" or "compliance"
     rows: list = field(default_factory=list)
     ref_name: str = "b"  #: a is normalised by b (plate) or H (beam)
+    note: str = ""  #: where the K solution is extrapolated
 
     @property
     def max_dn(self):
@@ -74,7 +75,7 @@ class Comparison:
 
     def as_dict(self):
         return dict(name=self.name, path=self.path, reference=self.reference,
-                    rows=[r.as_dict() for r in self.rows],
+                    rows=[r.as_dict() for r in self.rows], note=self.note,
                     summary=dict(max_abs_dN_rel=self.max_dn, max_abs_dratio=self.max_dratio))
 
 
@@ -92,10 +93,16 @@ def theory_curve(result: Result):
     """The LEFM prediction for the case of a result, from a0 to just past its final crack
     length: Eq. 15-20 (plate), or the beam's Guinea et al. K with the Paris integration and
     the compliance-based deflection on top of the lattice's intact deflection."""
+    from demfat.specimens import k_solution
+
     case = result_case(result)
     sp, pa = case.specimen, case.paris
+    if sp.kind == "polygon":
+        return None
     ref = case.ref_length
     a_end = min(max(result.history["a"][-1], sp.crack_length + 1e-9) * 1.02, 0.99 * ref)
+    if k_solution(case):
+        return _specimen_theory(result, case, a_end)
     if case.is_beam:
         depth, span = beam_dimensions(result)
         return beam_theory(depth, span, sp.thickness, case.loading.force, case.material.E,
@@ -106,11 +113,36 @@ def theory_curve(result: Result):
                         a_end, pa.C, pa.M, pa.K_ref, n_start=case.fatigue.N0)
 
 
+def _specimen_theory(result, case, a_end):
+    """Paris integration of the SENT, M(T) or C(T) K solution (demfat.specimens), the
+    displacement from the energy balance on top of the lattice's intact value (C(T): from the
+    run's own delta_bar at a0, its K not holding down to a = 0)."""
+    from demfat.specimens import stress_intensity
+    from demfat.theory import paris_theory
+
+    sp, pa, h = case.specimen, case.paris, result.history
+    dbar0 = result.lattice_attrs["delta_bar_intact"]
+    n_tips = 2 if sp.kind == "mt" else 1
+    force = case.loading.force if sp.kind == "ct" else case.loading.sigma * sp.width * \
+        sp.thickness
+    start = float(h["delta_bar"][0]) if sp.kind == "ct" else None
+    return paris_theory(lambda a: stress_intensity(case, a), sp.crack_length, a_end,
+                        case.ref_length, n_tips, sp.thickness, force, case.material.E, pa.C,
+                        pa.M, dbar0, pa.K_ref, case.fatigue.N0, delta_bar_a0=start)
+
+
 def formula_g(result, a):
-    """K^2/E of the LEFM formula of a result's case at crack lengths ``a`` (m), J/m^2."""
+    """K^2/E of the LEFM formula of a result's case at crack lengths ``a`` (m), J/m^2; NaN
+    where the case has none (a polygon)."""
+    from demfat.specimens import k_solution, stress_intensity
+
     case = result_case(result)
     sp = case.specimen
-    if case.is_beam:
+    if sp.kind == "polygon":
+        return np.full(np.shape(a), np.nan)
+    if k_solution(case):
+        k = stress_intensity(case, a)
+    elif case.is_beam:
         depth, span = beam_dimensions(result)
         k = beam_k(a, depth, span, sp.thickness, case.loading.force)
     else:
@@ -121,7 +153,9 @@ def formula_g(result, a):
 
 
 def _ref_name(result):
-    return "H" if result.attrs.get("specimen") == "beam" else "b"
+    """What a is divided by in the tables' a/... column."""
+    name = result_case(result).a_rel_name
+    return {"2a/W": "(W/2)"}.get(name, name.split("/", 1)[1])
 
 
 def _grid(result):
@@ -137,13 +171,25 @@ def _dem_at(result, x):
 
 def compare_theory(result: Result, write=True) -> Comparison:
     """The table of DEM against Eq. 15-20; writes /theory/* into the result if ``write``."""
+    from demfat.specimens import K_SOLUTIONS, k_solution, validity_note
+
     th = theory_curve(result)
+    case = result_case(result)
+    if th is None:
+        raise InputError(f"{result.path}: a {case.specimen.kind} specimen has no LEFM K "
+                         "solution; compare it with `demfat compare compliance`")
     comp = Comparison(result.name, str(result.path), "theory", ref_name=_ref_name(result))
+    comp.note = validity_note(case, float(result.history["a_rel"][0]),
+                              float(result.history["a_rel"][-1]))
     for x in _grid(result):
         n_dem, r_dem = _dem_at(result, x)
         comp.rows.append(Row(x, n_dem, float(th.n_at(x)), r_dem, float(th.delta_ratio_at(x))))
     if write:
-        if result_case(result).is_beam:
+        if k_solution(case):
+            k_name, ref, u_name = K_SOLUTIONS[k_solution(case)][2], _ref_name(result), \
+                "F d(delta_bar) = 2 n w G da"
+            formula = f"{k_name}, Paris law (Eq. 15)" + (f"; {comp.note}" if comp.note else "")
+        elif case.is_beam:
             k_name, ref, u_name = "Guinea et al. (1998)", "H", "w G da = F du / 2"
             formula = ("three-point-bend beam, K of Guinea, Pastor, Planas and Elices (1998) "
                        "for the span/depth ratio; uncracked delta_bar = the lattice's intact "
@@ -277,7 +323,8 @@ def g_table(cc: ComplianceCurve, rows=12):
     a_mid/ref in G_TABLE_RANGE: all of them, or ``rows`` evenly spread ones (always the first
     and the last, and the extreme ratios)."""
     x = cc.a_mid / cc.ref_length
-    inside = np.flatnonzero((x >= G_TABLE_RANGE[0]) & (x <= G_TABLE_RANGE[1]))
+    inside = np.flatnonzero((x >= G_TABLE_RANGE[0]) & (x <= G_TABLE_RANGE[1]) &
+                            np.isfinite(cc.g_formula))
     if len(inside) > rows:
         ratio = cc.g[inside] / cc.g_formula[inside]
         keep = set(np.linspace(0, len(inside) - 1, rows).round().astype(int))

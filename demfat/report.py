@@ -19,6 +19,8 @@ def comparison_table(comp, dem_label="DEM", ref_label=None) -> str:
         lines.append(f"  {r.a_rel:5.2f} {r.n_dem:14.6g} {r.n_ref:14.6g} {_pct(r.dn_rel):>9}   "
                      f"{r.ratio_dem:12.4f} {r.ratio_ref:16.4f} {r.dratio:+8.4f}")
     lines.append(summary_line(comp))
+    if getattr(comp, "note", ""):
+        lines.append(f"  {comp.note}")
     return "\n".join(lines)
 
 

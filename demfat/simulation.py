@@ -71,7 +71,7 @@ def build_specimen(case: Case) -> Specimen:
     from dataclasses import replace
 
     sp, pk = case.specimen, case.packing
-    if pk.kind == "square":
+    if pk.kind == "square" and sp.kind in ("plate", "beam"):
         if case.is_beam:
             p = np.nan if sp.initial_p is None else sp.initial_p
             specimen = square_beam(sp.depth, sp.span, sp.length, sp.thickness, pk.diameter,
@@ -79,7 +79,8 @@ def build_specimen(case: Case) -> Specimen:
                                    case.platen_width, p)
         else:
             specimen = square_plate(sp.width, sp.height, sp.thickness, pk.diameter,
-                                    sp.crack_length, case.loading.sigma, case.kn, case.ks)
+                                    sp.crack_length, case.loading.sigma, case.kn, case.ks,
+                                    sp.crack_edges)
         n = specimen.packing.n_particles
         model = dict(packing="square", n_bonds=specimen.packing.n_contacts,
                      coordination=2 * specimen.packing.n_contacts / n,
@@ -90,8 +91,9 @@ def build_specimen(case: Case) -> Specimen:
 
 
 def _general_specimen(case: Case) -> Specimen:
-    """A plate or beam on a hexagonal or random packing filling the specimen's box, its bonds
-    calibrated to E and nu (demfat.calibration)."""
+    """A specimen on a packing filling the specimen's box (hexagonal or random; square for
+    the kinds other than the plate and beam), its bonds calibrated to E and nu
+    (demfat.calibration)."""
     from dataclasses import replace
 
     from demfat.calibration import calibrate
@@ -99,17 +101,20 @@ def _general_specimen(case: Case) -> Specimen:
     from demfat.specimen import beam, outline, plate
 
     sp, mat = case.specimen, case.material
-    box = (sp.length, sp.depth) if case.is_beam else (sp.width, sp.height)
-    packing, stats = build_packing(case.packing, *box)
+    from demfat.specimens import specimen_of
+
+    packing, stats = build_packing(case.packing, *case.box)
     cal = calibrate(packing, case.packing.kind, sp.thickness, mat.E, mat.nu, mat.kn, mat.ks)
     x0, y0, x1, y1 = outline(packing)
-    if case.is_beam:
+    if sp.kind not in ("plate", "beam"):  # calibrated on the whole box, then shaped
+        specimen, stats = specimen_of(case, packing, stats, cal.kn, cal.ks)
+    elif case.is_beam:
         p = np.nan if sp.initial_p is None else sp.initial_p
         specimen = beam(packing, y1 - y0, sp.span, x1 - x0, sp.thickness, sp.crack_length,
                         case.loading.force, cal.kn, cal.ks, case.platen_width, p)
     else:
         specimen = plate(packing, x1 - x0, y1 - y0, sp.thickness, sp.crack_length,
-                         case.loading.sigma, cal.kn, cal.ks)
+                         case.loading.sigma, cal.kn, cal.ks, sp.crack_edges)
     model = dict(packing=stats.kind, n_bonds=stats.n_bonds, coordination=stats.coordination,
                  packing_fraction=stats.packing_fraction, rattlers=stats.rattlers,
                  E_model=cal.E_model, nu_model=cal.nu_model, E_c=cal.E_c, kappa=cal.kappa,
@@ -146,12 +151,17 @@ def check_first_rate(case: Case) -> None:
     with G = K^2/E of the LEFM formula at a0 + d/2 (Eq. 17; beam: Guinea et al.), the rate must
     be finite and the cycles to cross the first contact, d / rate, finite (each key may be
     within its bounds and the combination still overflow: C, M, K_ref, the load and E)."""
+    from demfat.specimens import k_solution, stress_intensity
     from demfat.theory import beam_k, plate_k
 
     sp, d = case.specimen, case.packing.diameter
+    if sp.kind == "polygon":  # no K solution to estimate the first rate with
+        return
     a = sp.crack_length + d / 2
     if case.is_beam:
         k = beam_k(a, case.ref_length, sp.span, sp.thickness, case.loading.force)
+    elif k_solution(case):
+        k = stress_intensity(case, a)
     else:
         k = plate_k(a, case.ref_length, case.loading.sigma)
     pa, modulus = case.paris, case.material.E

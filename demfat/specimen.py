@@ -109,16 +109,17 @@ def nearest(packing, candidates, point):
     return int(candidates[np.argmin(d)])
 
 
-def layer_forces(packing, layer, total, centre):
+def layer_forces(packing, layer, total, centre, weights=None):
     """Forces on the particles of a boundary layer summing to ``total`` (N) with their
     resultant at x = ``centre`` (m), as a uniform stress on the edge has it: each particle's
     share is its diameter 2 r_i (sigma d w on the square's rows), and where the layer's
     diameter-weighted centre x_bar is off ``centre`` (a hex row shifted by d/2) a share
     linear in x, F_i = total w_i [1 + (centre - x_bar)(x_i - x_bar) W / S] / W with
     S = sum w_i (x_i - x_bar)^2, moves the resultant there without changing the sum, so that
-    the top and bottom loads form no couple.
+    the top and bottom loads form no couple. ``weights`` replace the diameters as the shares
+    (a pin's bearing pressure).
     """
-    w = 2.0 * packing.radii[layer]
+    w = 2.0 * packing.radii[layer] if weights is None else np.asarray(weights, float)
     force = total * w / w.sum()
     x = packing.positions[layer, 0]
     x_bar = float(np.sum(w * x) / w.sum())
@@ -143,12 +144,29 @@ def _cracks(packing, segments, partial=False):
 
 
 def plate(packing: Packing, width: float, height: float, thickness: float,
-          crack_length: float, sigma: float, kn, ks) -> Specimen:
-    """Double-edge-cracked plate of Sec. 4.1 on ``packing`` (all inputs SI).
+          crack_length: float, sigma: float, kn, ks, edges="double") -> Specimen:
+    """Double-edge-cracked plate of Sec. 4.1 on ``packing`` (all inputs SI); with
+    ``edges="single"`` the single-edge-cracked (SENT) plate, one crack from the left edge.
 
-    The cracks run from both side edges along mid-height, length ``crack_length`` each;
-    sigma width w is shared by the top layer (up) and by the bottom layer (down) in proportion
-    to the particles' diameters, and delta_bar is the mean u_y of the top layer minus that of
+    The cracks run from both side edges along mid-height, length ``crack_length`` each.
+    """
+    x0, y0, _, _ = outline(packing)
+    yc = y0 + height / 2
+    segments = [((x0, yc), (x0 + crack_length, yc))]
+    if edges == "double":
+        segments.append(((x0 + width, yc), (x0 + width - crack_length, yc)))
+    sp = tension(packing, width, height, thickness, segments, sigma, kn, ks)
+    if edges == "double":
+        return sp
+    return replace(sp, ref_length=width, a_rel_name="a/W")
+
+
+def tension(packing: Packing, width: float, height: float, thickness: float, segments,
+            sigma: float, kn, ks, kind="plate") -> Specimen:
+    """A plate of ``width`` x ``height`` under the stress sigma on its top and bottom edges,
+    with the initial cracks of ``segments`` ((start, end) points, m): sigma width w is
+    shared by the top layer (up) and by the bottom layer (down) in proportion to the
+    particles' diameters, and delta_bar is the mean u_y of the top layer minus that of
     the bottom one. The load is self-equilibrated and moment-free, so the constraints (u_x,
     u_y of the bottom-left particle, u_y of the bottom-right one, and the packing's own
     zero-mode constraints) carry no reaction.
@@ -168,12 +186,10 @@ def plate(packing: Packing, width: float, height: float, thickness: float,
     left = nearest(packing, bottom, (x0, y0))
     right = nearest(packing, bottom, (x0 + width, y0))
     constraints = _constraints(packing, [[left, 0], [left, 1], [right, 1]])
-    yc = y0 + height / 2
-    cracks, damage0 = _cracks(packing, [((x0, yc), (x0 + crack_length, yc)),
-                                        ((x0 + width, yc), (x0 + width - crack_length, yc))])
+    cracks, damage0 = _cracks(packing, segments)
     m = packing.n_contacts
     return Specimen(
-        kind="plate", packing=packing, kn=np.broadcast_to(np.asarray(kn, float), m).copy(),
+        kind=kind, packing=packing, kn=np.broadcast_to(np.asarray(kn, float), m).copy(),
         ks=np.broadcast_to(np.asarray(ks, float), m).copy(), load=load,
         constraints=constraints, measure=measure, damage0=damage0,
         tips=np.array([c.tip for c in cracks]),
@@ -184,7 +200,8 @@ def plate(packing: Packing, width: float, height: float, thickness: float,
     )
 
 
-def square_plate(width, height, thickness, diameter, crack_length, sigma, kn, ks) -> Specimen:
+def square_plate(width, height, thickness, diameter, crack_length, sigma, kn, ks,
+                 edges="double") -> Specimen:
     """The plate on a square packing of diameter d (dimensions whole multiples of d), with
     the intact closed form delta_bar = (n_rows - 1) F / (n_cols k_n): each of the n_cols
     columns of vertical contacts carries F / n_cols through n_rows - 1 contacts in series
@@ -192,10 +209,10 @@ def square_plate(width, height, thickness, diameter, crack_length, sigma, kn, ks
     d = float(diameter)
     n_cols, n_rows = int(round(width / d)), int(round(height / d))
     n0 = int(round(crack_length / d))
-    if n_rows < 2 or n_cols < 2 * n0 + 1:
+    if n_rows < 2 or n_cols < (2 if edges == "double" else 1) * n0 + 1:
         raise ValueError("plate needs at least 2 rows and an intact ligament")
     sp = plate(square_packing(n_cols, n_rows, d), n_cols * d, n_rows * d, thickness, n0 * d,
-               sigma, kn, ks)
+               sigma, kn, ks, edges)
     closed = (n_rows - 1) * sp.total_load / (n_cols * float(sp.kn[0]))
     return replace(sp, delta_bar_intact=closed)
 

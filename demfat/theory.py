@@ -120,23 +120,41 @@ def beam_k(a, depth, span, thickness, force):
 
 def beam_theory(depth, span, thickness, force, modulus, a0, a_end, paris_c, paris_m,
                 delta_bar_uncracked, k_ref=1.0, n_start=0.0, points=4001) -> TheoryCurve:
-    """Paris integration and compliance-based deflection of the three-point-bend beam.
-
-    N(a) = n_start + int_a0^a da' / (C (K/K_ref)^M)    (Eq. 15, K from ``beam_k``)
-    delta_bar(a) = delta_bar_uncracked + int_0^a 2 w K^2 / (E F) da'    (w G da = F du / 2)
-    """
+    """Paris integration and compliance-based deflection of the three-point-bend beam
+    (``paris_theory`` with K from ``beam_k``, one crack, load F)."""
     if not 0 <= a0 < a_end < depth:
         raise ValueError("beam_theory needs 0 <= a0 < a_end < depth")
-    k = lambda a: beam_k(a, depth, span, thickness, force)
-    slope = lambda a: 2.0 * thickness * k(a) ** 2 / (modulus * force)
+    return paris_theory(lambda a: beam_k(a, depth, span, thickness, force), a0, a_end, depth,
+                        1, thickness, force, modulus, paris_c, paris_m, delta_bar_uncracked,
+                        k_ref, n_start, points)
+
+
+def paris_theory(k, a0, a_end, ref_length, n_cracks, thickness, force, modulus, paris_c,
+                 paris_m, delta_bar_uncracked, k_ref=1.0, n_start=0.0,
+                 points=4001, delta_bar_a0=None) -> TheoryCurve:
+    """Paris integration of a stress intensity ``k(a)`` (Pa m^0.5, a in m) and the
+    displacement conjugate to the load ``force`` (N) from the energy balance, for
+    ``n_cracks`` equal tips each of length a:
+
+    N(a) = n_start + int_a0^a da' / (C (K/K_ref)^M)    (Eq. 15)
+    delta_bar(a) = delta_bar_uncracked + int_0^a 2 n w K^2 / (E F) da'
+                   (F d(delta_bar) / 2 = n w G da, G = K^2/E, the analogue of Eq. 18-20)
+
+    ``delta_bar_a0`` (m), if given, replaces the integral up to a0 (a K solution that does
+    not hold down to a = 0, as the C(T)'s from its notch).
+    """
+    slope = lambda a: 2.0 * n_cracks * thickness * k(a) ** 2 / (modulus * force)
     n0 = max(int(points * a0 / a_end), 2)
     a_lo = np.linspace(0.0, a0, n0)
     a_hi = np.linspace(a0, a_end, points)
-    du0 = cumulative_simpson(slope(a_lo), x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
-    du = delta_bar_uncracked + du0 + cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # K at a = 0 of 1/sqrt-type factors
+        lo = np.nan_to_num(slope(a_lo))
+    du0 = cumulative_simpson(lo, x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
+    start = delta_bar_uncracked + du0 if delta_bar_a0 is None else delta_bar_a0
+    du = start + cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
     rate = paris_c * (k(a_hi) / k_ref) ** paris_m
     n_cycles = n_start + cumulative_simpson(1.0 / rate, x=a_hi, initial=0.0)
-    return TheoryCurve(a_hi, n_cycles, du, delta_bar_uncracked, depth, n_start)
+    return TheoryCurve(a_hi, n_cycles, du, delta_bar_uncracked, ref_length, n_start)
 
 
 def sent_factor(alpha):
