@@ -40,13 +40,13 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 class _Progress:
     """A rich progress bar on stderr: a/b (a/H) from a0 to a_rel_max, with N."""
 
-    def __init__(self, a0_rel, a_max, name, ref="b"):
+    def __init__(self, a0_rel, a_max, name, ref="a/b"):
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self.a0, self.span = a0_rel, a_max - a0_rel
         self.bar = Progress(TextColumn(f"{name}"), BarColumn(),
-                            TextColumn(f"a/{ref} = "
+                            TextColumn(f"{ref} = "
                                        "{task.fields[a]:.4f}  N = {task.fields[n]:.4g}"
                                        "  steps = {task.fields[steps]}"),
                             TimeElapsedColumn(), console=Console(stderr=True), transient=False)
@@ -106,8 +106,12 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         from demfat.case import load_case
         from demfat.simulation import run_case
 
+        from demfat.specimens import validity_note
+
         case = load_case(case_file)
-        ref = "H" if case.is_beam else "b"
+        ref = case.a_rel_name
+        if validity_note(case):  # the run goes on; compare theory says so again
+            typer.echo(validity_note(case), err=True)
         if quiet:
             summary = run_case(case, output, force, should_stop=stop.is_set)
         else:
@@ -145,7 +149,7 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
             typer.echo(f"  {s.solver:<12} {s.solver_info}")
         typer.echo(f"  steps        {s.steps}")
         typer.echo(f"  final N      {s.n_cycles:.6g} cycles")
-        typer.echo(f"  final a/{ref}    {s.a_rel:.4f}")
+        typer.echo(f"  final {ref:<6} {s.a_rel:.4f}")
         typer.echo(f"  delta0/delta {s.delta_ratio_initial:.4f} -> {s.delta_ratio_final:.4f}")
         typer.echo(f"  wall time    {s.wall_time:.2f} s")
         if s.timing:
@@ -246,7 +250,9 @@ def compare_compliance_cmd(results: list[Path] = _RESULTS,
 @app.command()
 def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
                                            help="Optional figure name (ratio, crack, damage, "
-                                                "tip; all when omitted), then result files."),
+                                                "tip; all when omitted), then result files; "
+                                                "or 'specimen' then case files (drawn "
+                                                "without running)."),
          out_dir: Path = typer.Option(Path("."), "-o", "--output-dir", help="Folder."),
          fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
          data: Optional[Path] = typer.Option(None, "--data", metavar="CSV",
@@ -256,6 +262,12 @@ def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
 
     if fmt not in ("png", "pdf", "svg"):
         _fail(f"--format: expected png, pdf or svg, got {fmt!r}")
+    if items and items[0] == "specimen":
+        from demfat.specimen_plot import specimen_figures
+
+        for path in _guard(lambda: specimen_figures(items[1:], out_dir, fmt)):
+            typer.echo(str(path))
+        return
     figures = FIGURES
     if items and items[0] in FIGURES + ("all",):
         figures = FIGURES if items[0] == "all" else (items[0],)

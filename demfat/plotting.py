@@ -209,28 +209,33 @@ def read_points(path):
     return np.array(rows)
 
 
+def save_figure(fig, path, fmt):
+    """Draw into a unique temporary file, then rename it over ``path``; returns ``path``."""
+    from demfat.errors import InputError
+    from demfat.files import temporary
+
+    tmp = temporary(path, f".{fmt}")
+    try:
+        fig.savefig(tmp, dpi=150, format=fmt)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write the figure ({exc.strerror})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def make_figures(results, figures=FIGURES, out_dir=".", fmt="png", data=None):
     """Write the requested figures; returns their paths. Multi-result figures (ratio, crack)
     are named after all cases, the others after each case."""
-    from demfat.errors import InputError
-    from demfat.files import temporary, writable_folder
+    from demfat.files import writable_folder
 
     out_dir = writable_folder(out_dir, "figures")
     stem = "+".join(r.name for r in results)
     written = []
 
     def save(fig, name):
-        """Draw into a unique temporary file, then rename it over ``name``."""
-        path = out_dir / f"{name}.{fmt}"
-        tmp = temporary(path, f".{fmt}")
-        try:
-            fig.savefig(tmp, dpi=150, format=fmt)
-            os.replace(tmp, path)
-        except OSError as exc:
-            raise InputError(f"{path}: cannot write the figure ({exc.strerror})") from None
-        finally:
-            tmp.unlink(missing_ok=True)
-        written.append(path)
+        written.append(save_figure(fig, out_dir / f"{name}.{fmt}", fmt))
 
     for figure in figures:
         if figure == "ratio":
