@@ -36,7 +36,7 @@ BAD = {
                 r"\[specimen\] crack_length = 0.012 m leaves no intact ligament; expected a0 < b"),
     "D1 out of range": (lambda t: t + "D1 = 1.5\n", r"\[fatigue\] D1: expected a value < 1"),
     "unknown choice": (lambda t: _edit(t, 'kind = "plate"', 'kind = "disc"'),
-                       r"\[specimen\] kind: expected one of 'plate', 'beam', got 'disc'"),
+                       r"\[specimen\] kind: expected one of 'plate', 'beam', 'mt', 'ct', 'polygon', got 'disc'"),
     "missing key": (lambda t: _edit(t, "sigma = 1e6", ""),
                     r"\[loading\] sigma: missing; expected a number \(Pa\)"),
     "missing table": (lambda t: _edit(t, "[paris]\nC = 1e-12\nM = 1.25\n", ""),
