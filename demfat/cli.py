@@ -340,7 +340,7 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("packing", _packing_text(a)),
             ("steps", r.steps),
             ("final N", f"{h['N'][-1]:.6g} cycles" if len(h["N"]) else "-"),
-            ("final a", f"{h['a'][-1]:.6g} m (a/{'H' if a.get('specimen') == 'beam' else 'b'} = "
+            ("final a", f"{h['a'][-1]:.6g} m ({_a_rel_name(r)} = "
                         f"{h['a_rel'][-1]:.4f})" if len(h["N"])
              else "-"),
             ("wall time", f"{a['wall_time']:.2f} s" if "wall_time" in a else "-"),
@@ -348,6 +348,16 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("format", f"{a.get('format')} v{a.get('format_version')}")]
     for key, value in rows:
         typer.echo(f"{key:<12} {value}")
+
+
+def _a_rel_name(result) -> str:
+    """How the result's a_rel is named (a/b, a/W, 2a/W, a/H, ...), from its resolved case."""
+    from demfat.compare import result_case
+
+    try:
+        return result_case(result).a_rel_name
+    except InputError:  # a case this version no longer reads: the plate's and beam's names
+        return "a/H" if result.attrs.get("specimen") == "beam" else "a/b"
 
 
 def _packing_text(attrs) -> str:
