@@ -369,6 +369,8 @@ class Case:
                     continue
                 if name == "specimen" and f.name == "platen_width":
                     value = self.platen_width
+                if name == "specimen" and f.name == "ref_length":
+                    value = self.ref_length
                 if value is None and name == "specimen" and f.name == "initial_p":
                     continue
                 if name == "material" and value is None:

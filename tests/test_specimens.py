@@ -216,3 +216,12 @@ def test_dent_hex_d1(tmp_path):
     of Eq. 17-20 (measured +0.24 %, +0.70 %)."""
     dn, _ = _life_against_theory(tmp_path, "plate_hex_d1", {0.5, 0.8})
     assert abs(dn[0.5]) < 0.03 and abs(dn[0.8]) < 0.03
+
+
+def test_polygon_case_reads_back():
+    """The resolved polygon case (lists, tables, the defaulted ref_length) reads back."""
+    case = parse_case(POLYGON.replace("ref_length = 0.06\n", ""), "holed.toml")
+    again = parse_case(case.resolved_toml(), "resolved")
+    for key in ("outline", "holes", "cracks", "regions", "thickness"):
+        assert getattr(again.specimen, key) == getattr(case.specimen, key)
+    assert again.ref_length == pytest.approx(0.06)
