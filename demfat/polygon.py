@@ -129,7 +129,7 @@ def polygon_specimen(case, packing, stats, kn, ks):
     packing = _moved(packing, (x_min, y_min))
     keep = contains_xy(poly, packing.positions[:, 0], packing.positions[:, 1])
     full = packing.n_contacts
-    packing, stats, kept = shaped(packing, stats, keep, f"{src} outline")
+    packing, stats, kept, _ = shaped(packing, stats, keep, f"{src} outline")
     n, pos = packing.n_particles, packing.positions
     load, fixed = np.zeros((n, 3)), []
     for name, (box, force, dofs) in regions(case).items():

@@ -117,14 +117,26 @@ def check_connected(packing: Packing, where: str) -> None:
 
 def shaped(packing, stats, keep, where):
     """``subset`` with the connectivity check and the packing figures updated; the kept
-    bonds' indices come back for the calibrated stiffnesses."""
+    bonds' indices (for the calibrated stiffnesses) and particles come back with it. A particle the cut leaves with
+    fewer than two bonds (at a corner of the outline: one bond cannot hold a disc's three
+    dofs) is removed too, repeatedly, and counted with the rattlers."""
+    keep = np.asarray(keep, bool).copy()
+    c = packing.contacts
+    while True:
+        both = keep[c[:, 0]] & keep[c[:, 1]]
+        bonds = np.bincount(c[both].ravel(), minlength=packing.n_particles)
+        loose = keep & (bonds < 2)
+        if not loose.any():
+            break
+        keep &= ~loose
+        stats = replace(stats, rattlers=stats.rattlers + int(loose.sum()))
     packing, kept = subset(packing, keep)
     if packing.n_particles == 0:
         raise CaseError(f"{where}: no particle centre lies inside the specimen")
     check_connected(packing, where)
     stats = replace(stats, n_particles=packing.n_particles, n_bonds=packing.n_contacts,
                     coordination=2 * packing.n_contacts / packing.n_particles)
-    return packing, stats, kept
+    return packing, stats, kept, keep
 
 
 def middle_crack(packing, width, height, thickness, a, sigma, kn, ks) -> Specimen:
@@ -169,12 +181,12 @@ def compact_tension(packing, stats, width, thickness, a, force, kn, ks, where):
     edge[c[cut].ravel()] = True
     edge &= ~inside
     which = np.argmin([np.hypot(*(pos - h).T) for h in holes], axis=0)  # nearer hole
-    shaped_packing, stats, kept = shaped(packing, stats, ~inside, where)
-    index = np.cumsum(~inside) - 1
+    shaped_packing, stats, kept, keep = shaped(packing, stats, ~inside, where)
+    index = np.cumsum(keep) - 1
     n = shaped_packing.n_particles
     load = np.zeros((n, 3))
     for k, sign in ((0, 1.0), (1, -1.0)):
-        ring = index[np.flatnonzero(edge & (which == k))]
+        ring = index[np.flatnonzero(edge & keep & (which == k))]
         half, f = _pin_load(shaped_packing, ring, holes[k], radius, force, sign)
         if not len(half):
             raise CaseError(f"{where}: no particle bears on pin hole {k + 1}; use smaller "
