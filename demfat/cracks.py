@@ -50,6 +50,12 @@ def crossings(packing, start, direction):
         normal = -normal
     x = packing.positions - np.asarray(start, float)
     side = x @ normal
+    # A centre on the line (a row of a hexagonal packing) is taken a billionth of a radius on
+    # the positive side: its bonds to the negative side then cross just short of it, in the
+    # order of their other ends, instead of all at the centre, where equal s would leave a
+    # tip's choice to the bond numbering (mirror-image cracks with different tips).
+    tiny = 1e-9 * float(packing.radii.mean())
+    side = np.where(np.abs(side) <= tiny, tiny, side)
     sp, sq = side[packing.contacts[:, 0]], side[packing.contacts[:, 1]]
     hit = np.flatnonzero(((sp < 0) & (sq >= 0)) | ((sq < 0) & (sp >= 0)))
     p, q = packing.contacts[hit, 0], packing.contacts[hit, 1]
