@@ -75,11 +75,16 @@ def test_ct_proportions_and_pin_loads():
 
 def test_mt_and_sent_cracks():
     """M(T): two tips running outwards from the centre, half-lengths a0 within a diameter of
-    a, a_rel = 2a/W (ref_length W/2); SENT: one tip from the left edge, a_rel = a/W."""
+    a, a_rel = 2a/W (ref_length W/2), mirror-image tips even when the crack line runs along
+    a row of centres; SENT: one tip from the left edge, a_rel = a/W."""
     mt = build_specimen(_coarse("mt_hex", 0.004))
     assert mt.n_tips == 2 and mt.ref_length == pytest.approx(0.05, rel=1e-3)
     assert np.allclose(mt.directions, [[-1, 0], [1, 0]])
     assert mt.a0.sum() == pytest.approx(0.02, abs=0.004)
+    # d = 4 mm: the crack line runs along a row of centres; the tips are still mirror images
+    mid = mt.packing.positions[mt.packing.contacts[mt.tips]].mean(1)
+    assert mid[0, 0] + mid[1, 0] == pytest.approx(0.1, rel=1e-12)
+    assert mt.a0[0] == mt.a0[1]
     sent = build_specimen(_coarse("sent_hex", 0.004))
     assert sent.n_tips == 1 and sent.a_rel_name == "a/W"
     assert sent.ref_length == pytest.approx(0.1, rel=1e-3)
