@@ -22,7 +22,7 @@ _one_line = one_line_error
 
 @pytest.mark.parametrize("text, message", [
     (BEAM.replace("span = 0.381", "span = 0.381\nwidth = 0.1"),
-     r"\[specimen\] width: not a key of a 'beam' specimen \(it belongs to kind 'plate'\)"),
+     r"\[specimen\] width: not a key of a 'beam' specimen \(it belongs to kind 'plate' or 'mt' or 'ct'\)"),
     (BEAM.replace("force = 4147.4", "sigma = 1e6"),
      r"\[loading\] sigma: not a key of a 'beam' specimen"),
     (SMOKE.replace("crack_length = 0.004", "crack_length = 0.004\ndepth = 0.1"),
