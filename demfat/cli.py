@@ -40,13 +40,13 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 class _Progress:
     """A rich progress bar on stderr: a/b (a/H) from a0 to a_rel_max, with N."""
 
-    def __init__(self, a0_rel, a_max, name, ref="b"):
+    def __init__(self, a0_rel, a_max, name, ref="a/b"):
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self.a0, self.span = a0_rel, a_max - a0_rel
         self.bar = Progress(TextColumn(f"{name}"), BarColumn(),
-                            TextColumn(f"a/{ref} = "
+                            TextColumn(f"{ref} = "
                                        "{task.fields[a]:.4f}  N = {task.fields[n]:.4g}"
                                        "  steps = {task.fields[steps]}"),
                             TimeElapsedColumn(), console=Console(stderr=True), transient=False)
@@ -106,8 +106,12 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         from demfat.case import load_case
         from demfat.simulation import run_case
 
+        from demfat.specimens import validity_note
+
         case = load_case(case_file)
-        ref = "H" if case.is_beam else "b"
+        ref = case.a_rel_name
+        if validity_note(case):  # the run goes on; compare theory says so again
+            typer.echo(validity_note(case), err=True)
         if quiet:
             summary = run_case(case, output, force, should_stop=stop.is_set)
         else:
@@ -145,7 +149,7 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
             typer.echo(f"  {s.solver:<12} {s.solver_info}")
         typer.echo(f"  steps        {s.steps}")
         typer.echo(f"  final N      {s.n_cycles:.6g} cycles")
-        typer.echo(f"  final a/{ref}    {s.a_rel:.4f}")
+        typer.echo(f"  final {ref:<6} {s.a_rel:.4f}")
         typer.echo(f"  delta0/delta {s.delta_ratio_initial:.4f} -> {s.delta_ratio_final:.4f}")
         typer.echo(f"  wall time    {s.wall_time:.2f} s")
         if s.timing:
@@ -247,7 +251,8 @@ def compare_compliance_cmd(results: list[Path] = _RESULTS,
 def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
                                            help="Optional figure name (ratio, crack, damage, "
                                                 "tip; all when omitted), then result files; "
-                                                "or sweep DIR."),
+                                                "or sweep DIR; or 'specimen' then case "
+                                                "files (drawn without running)."),
          out_dir: Path = typer.Option(Path("."), "-o", "--output-dir", help="Folder."),
          fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
          data: Optional[Path] = typer.Option(None, "--data", metavar="CSV",
@@ -264,6 +269,12 @@ def plot(items: list[str] = typer.Argument(..., metavar="[FIGURE] RESULT.h5...",
         if len(items) != 2:
             _fail("plot sweep: expected one sweep folder (plot sweep DIR)")
         for path in _guard(lambda: sweep_figures(items[1], out_dir, fmt)):
+            typer.echo(str(path))
+        return
+    if items and items[0] == "specimen":
+        from demfat.specimen_plot import specimen_figures
+
+        for path in _guard(lambda: specimen_figures(items[1:], out_dir, fmt)):
             typer.echo(str(path))
         return
     figures = FIGURES
@@ -442,7 +453,7 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("packing", _packing_text(a)),
             ("steps", r.steps),
             ("final N", f"{h['N'][-1]:.6g} cycles" if len(h["N"]) else "-"),
-            ("final a", f"{h['a'][-1]:.6g} m (a/{'H' if a.get('specimen') == 'beam' else 'b'} = "
+            ("final a", f"{h['a'][-1]:.6g} m ({_a_rel_name(r)} = "
                         f"{h['a_rel'][-1]:.4f})" if len(h["N"])
              else "-"),
             ("wall time", f"{a['wall_time']:.2f} s" if "wall_time" in a else "-"),
@@ -450,6 +461,16 @@ def info(result: Path = typer.Argument(..., metavar="RESULT.h5")):
             ("format", f"{a.get('format')} v{a.get('format_version')}")]
     for key, value in rows:
         typer.echo(f"{key:<12} {value}")
+
+
+def _a_rel_name(result) -> str:
+    """How the result's a_rel is named (a/b, a/W, 2a/W, a/H, ...), from its resolved case."""
+    from demfat.compare import result_case
+
+    try:
+        return result_case(result).a_rel_name
+    except InputError:  # a case this version no longer reads: the plate's and beam's names
+        return "a/H" if result.attrs.get("specimen") == "beam" else "a/b"
 
 
 def _packing_text(attrs) -> str:
