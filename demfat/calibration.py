@@ -35,8 +35,14 @@ from demfat.facets import clip_segments
 NU_RANGE = {"square": (0.0, 0.0), "hex": (0.0, 1.0 / 3.0), "random": (0.05, 0.6)}
 #: Shear-to-normal stiffness ratios searched for a random packing.
 KAPPA_RANGE = (0.02, 1.0)
-#: Largest number of particles of the central window a random packing is calibrated on.
-WINDOW_PARTICLES = 40_000
+#: nu(kappa) of a random packing, the starting guess of the root find (central 150 x 150
+#: window of a 160 x 160 packing, seed 5, d_max/d_min = 1.5, gap tolerance 0.15).
+KAPPA_GUESS = np.array([[0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0],
+                        [0.655, 0.586, 0.505, 0.394, 0.315, 0.252, 0.201, 0.158, 0.087, 0.032]])
+#: Side of the central square window a random packing's virtual test is run on, in mean
+#: diameters (about 23,000 discs at d_max/d_min = 1.5): E_c and kappa depend on the packing's
+#: statistics only, so a larger packing is not factorised whole (docs/packings.md).
+WINDOW = 150
 
 
 @dataclass(frozen=True)
@@ -213,7 +219,9 @@ def calibrate(packing, kind, thickness, E, nu=None, kn=None, ks=None, tol_nu=1e-
         elif kind == "hex":
             E_m, nu_m = hex_moduli(kn, ks, thickness)
         else:
-            E_m, nu_m = uniaxial_test(packing, bond_n, bond_s, thickness)
+            window = central_window(packing, WINDOW * packing.mean_diameter)
+            E_m, nu_m = uniaxial_test(window, *parallel_bond(window, E_c, kappa, thickness),
+                                      thickness)
         return Calibration(bond_n, bond_s, E_c, kappa, E_m, nu_m, False)
     nu = 0.0 if nu is None else nu
     check_nu(kind, nu)
@@ -229,11 +237,39 @@ def calibrate(packing, kind, thickness, E, nu=None, kn=None, ks=None, tol_nu=1e-
     return Calibration(bond_n, bond_s, E_c, kappa, E_m, nu_m, True)
 
 
-def _random_targets(packing, thickness, E, nu, tol_nu):
-    """(E_c, kappa, E_model, nu_model) of a random packing: one root find on kappa, one
-    scaling of E_c (E is linear in E_c at fixed kappa)."""
-    from scipy.optimize import brentq
+def central_window(packing, side):
+    """The discs of ``packing`` whose centre lies in the central square of side ``side`` (m;
+    the whole width or height where the packing is narrower), with the bonds among them, less
+    the discs the cut leaves loose (``random_packing.rigid_body``). Facets are not cut."""
+    from demfat.packing import Packing
+    from demfat.random_packing import rigid_body
 
+    x0, y0, x1, y1 = _box(packing)
+    mid = np.array([x0 + x1, y0 + y1]) / 2
+    keep = (np.abs(packing.positions - mid) <= side / 2).all(axis=1)
+    if keep.all():
+        return packing
+    inner = keep[packing.contacts].all(axis=1)
+    index = np.cumsum(keep) - 1
+    contacts = index[packing.contacts[inner]]
+    held = rigid_body(int(keep.sum()), contacts,
+                      int(np.argmin(np.abs(packing.positions[keep] - mid).sum(1))))
+    both = held[contacts].all(axis=1)
+    renumber = np.cumsum(held) - 1
+    chosen = np.flatnonzero(inner)[both]
+    return Packing(packing.positions[keep][held], packing.radii[keep][held],
+                   renumber[contacts[both]], packing.normals[chosen], packing.arms[chosen],
+                   packing.facets[chosen])
+
+
+def _random_targets(packing, thickness, E, nu, tol_nu):
+    """(E_c, kappa, E_model, nu_model) of a random packing from its central window (WINDOW):
+    one root find on kappa, one scaling of E_c (E is linear in E_c at fixed kappa).
+
+    The root find starts with secant steps from KAPPA_GUESS (three or four virtual tests);
+    should they leave KAPPA_RANGE or stall, Brent's method on the whole range decides, and
+    refuses a nu the packing cannot reach."""
+    packing = central_window(packing, WINDOW * packing.mean_diameter)
     seen = {}
 
     def test(kappa):
@@ -242,15 +278,46 @@ def _random_targets(packing, thickness, E, nu, tol_nu):
                                         thickness)
         return seen[kappa]
 
+    nu_of = lambda k: test(k)[1]  # noqa: E731
+    kappa = _secant(nu_of, nu, tol_nu)
+    if kappa is None:
+        kappa = _bracketed(nu_of, nu, tol_nu)
+    E_1, nu_m = test(kappa)
+    E_c = E / E_1
+    return E_c, kappa, E_c * E_1, nu_m
+
+
+def _secant(nu_of, nu, tol, steps=5):
+    """kappa with |nu_of(kappa) - nu| < tol by secant steps from the root of KAPPA_GUESS
+    (interpolated) and a point 5 % from it, or None if a step leaves KAPPA_RANGE or
+    ``steps`` do not reach tol."""
     lo, hi = KAPPA_RANGE
-    nu_hi, nu_lo = test(lo)[1], test(hi)[1]
+    k_b = float(np.interp(-nu, -KAPPA_GUESS[1], KAPPA_GUESS[0]))
+    k_a = 1.05 * k_b if k_b < 0.95 * hi else 0.95 * k_b
+    r_a = nu_of(k_a) - nu
+    for _ in range(steps):
+        r_b = nu_of(k_b) - nu
+        if abs(r_b) < tol:
+            return k_b
+        if r_b == r_a:
+            return None
+        k_a, k_b, r_a = k_b, k_b - r_b * (k_b - k_a) / (r_b - r_a), r_b
+        if not lo <= k_b <= hi:
+            return None
+    return None
+
+
+def _bracketed(nu_of, nu, tol):
+    """kappa in KAPPA_RANGE with nu_of(kappa) = nu to tol by Brent's method; InputError
+    naming the packing's reachable range if nu lies outside it."""
+    from scipy.optimize import brentq
+
+    lo, hi = KAPPA_RANGE
+    nu_hi, nu_lo = nu_of(lo), nu_of(hi)
     if not nu_lo <= nu <= nu_hi:
         raise InputError(f"[material] nu = {nu:g}: out of reach of this random packing; "
                          f"reachable {nu_lo:.3f} <= nu <= {nu_hi:.3f} (k_s/k_n from {hi:g} "
                          f"down to {lo:g})")
-    # nu falls with kappa; brentq's xtol on kappa from the local slope gives tol_nu in nu.
+    # nu falls with kappa; brentq's xtol on kappa from the mean slope gives tol in nu.
     slope = abs(nu_hi - nu_lo) / (hi - lo)
-    kappa = brentq(lambda k: test(k)[1] - nu, lo, hi, xtol=tol_nu / (4 * slope), rtol=1e-10)
-    E_1, nu_m = test(kappa)
-    E_c = E / E_1
-    return E_c, kappa, E_c * E_1, nu_m
+    return brentq(lambda k: nu_of(k) - nu, lo, hi, xtol=tol / (4 * slope), rtol=1e-10)
