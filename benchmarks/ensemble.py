@@ -42,11 +42,12 @@ def lattice_case(folder, kind, d):
 
 
 def at_half(comparison):
-    """(N_dem, N_ref) of a `compare --json` entry's row at a/b = 0.5."""
-    row = min(comparison["rows"], key=lambda r: abs(r["a_rel"] - A_REL))
-    if abs(row["a_rel"] - A_REL) > 1e-9:
-        raise SystemExit(f"{comparison['path']}: no row at a/b = {A_REL}")
-    return row["N_dem"], row["N_ref"]
+    """(a/b, N_dem, N_ref) of a `compare --json` entry's row at a/b = 0.5, or at the largest
+    a/b below it that the entry holds (the compliance integration ends at the middle of the
+    last broken bond's extension)."""
+    rows = [r for r in comparison["rows"] if r["a_rel"] <= A_REL + 1e-9]
+    row = max(rows, key=lambda r: r["a_rel"])
+    return row["a_rel"], row["N_dem"], row["N_ref"]
 
 
 def run_one(case):
@@ -58,9 +59,10 @@ def run_one(case):
                                      capture_output=True, text=True, check=True).stdout)[0]
     theory = json.loads(subprocess.run(DEMFAT + ["compare", "theory", "--json", str(out)],
                                        capture_output=True, text=True, check=True).stdout)[0]
-    n_dem, n_comp = at_half(comp["dem_vs_compliance"])
-    _, n_theory = at_half(theory)
-    return dict(name=case.stem, path=out, N=n_dem, N_compliance=n_comp, N_theory=n_theory)
+    a_comp, n_at, n_comp = at_half(comp["dem_vs_compliance"])
+    _, n_dem, n_theory = at_half(theory)
+    return dict(name=case.stem, path=out, N=n_dem, N_theory=n_theory, a_compliance=a_comp,
+                compliance=n_at / n_comp - 1)
 
 
 def main():
@@ -76,10 +78,10 @@ def main():
     cases += [lattice_case(args.out, kind, d) for kind in ("square", "hex")]
     with ThreadPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(run_one, cases))
-    print(f"{'result':<22}{'N(a/b=0.5)':>13}{'vs compliance':>15}{'vs theory':>11}")
+    print(f"{'result':<22}{'N(a/b=0.5)':>11}{'vs theory':>11}{'vs compliance (at a/b)':>24}")
     for r in rows:
-        print(f"{r['name']:<22}{r['N']:13.6g}{100 * (r['N'] / r['N_compliance'] - 1):+14.3f}%"
-              f"{100 * (r['N'] / r['N_theory'] - 1):+10.2f}%")
+        print(f"{r['name']:<22}{r['N']:11.6g}{100 * (r['N'] / r['N_theory'] - 1):+10.2f}%"
+              f"{100 * r['compliance']:+15.3f}% ({r['a_compliance']:.2f})")
     random = [r["N"] for r in rows[:args.seeds]]
     mean = statistics.fmean(random)
     cv = statistics.stdev(random) / mean if len(random) > 1 else float("nan")

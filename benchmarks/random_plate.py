@@ -13,6 +13,7 @@ result file gives the run's own split.
 import argparse
 import math
 import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -85,38 +86,36 @@ def main():
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     d = round(math.sqrt(WIDTH * HEIGHT / (args.particles * AREA_PER_DISC)) * 1e-3, 5)
+    code = PHASES.format(width=WIDTH, height=HEIGHT, d=d, seed=args.seed)
+    phases = [[float(v) for v in subprocess.run([sys.executable, "-c", code],
+                                                capture_output=True, text=True,
+                                                check=True).stdout.split()]
+              for _ in range(args.repeat)]
+    print(f"random DENT plate, mean diameter {d * 1e3:g} mm, seed {args.seed}: "
+          f"{phases[0][0]:.0f} discs; CPU alone (median of {args.repeat}): generation "
+          f"{statistics.median(p[1] for p in phases):.2f} s, calibration "
+          f"{statistics.median(p[2] for p in phases):.2f} s; E_model = "
+          f"{phases[0][3] / 1e9:.4f} GPa, nu_model = {phases[0][4]:.4f}", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         case = write_case(tmp, d, args.seed)
         out = Path(tmp) / "out.h5"
-        timed(run_command(case, out))  # warm the numba caches
-        runs = [timed(run_command(case, out)) for _ in range(args.repeat)]
+        try:
+            timed(run_command(case, out))  # warm the numba caches
+            runs = [timed(run_command(case, out)) for _ in range(args.repeat)]
+        except SystemExit as exc:
+            raise SystemExit(f"the run failed: {exc}") from None
         with h5py.File(out, "r") as f:
             attrs = dict(f.attrs)
-            n = f["lattice/positions"].shape[0] if "lattice/positions" in f else "?"
-        code = PHASES.format(width=WIDTH, height=HEIGHT, d=d, seed=args.seed)
-        phases = []
-        for _ in range(args.repeat):
-            import subprocess
-
-            text = subprocess.run([sys.executable, "-c", code], capture_output=True,
-                                  text=True, check=True).stdout.split()
-            phases.append([float(v) for v in text])
     wall = statistics.median(r[0] for r in runs)
     rss = max(r[1] for r in runs)
     cpu = statistics.median(r[2] for r in runs)
-    print(f"random DENT plate, mean diameter {d * 1e3:g} mm, seed {args.seed}: {n} discs, "
-          f"a/b = {attrs.get('final_a_rel', float('nan')):.3f}, "
-          f"N = {attrs.get('final_N', float('nan')):.6g}")
+    print(f"run to a/b = {attrs['final_a_rel']:.3f}, N = {attrs['final_N']:.6g}")
     print(f"whole process: wall {wall:.2f} s (runs {', '.join(f'{r[0]:.2f}' for r in runs)}), "
           f"CPU {cpu:.2f} s (runs {', '.join(f'{r[2]:.2f}' for r in runs)}), peak RSS "
           f"{rss:.0f} MiB")
     print(f"run's own split (wall, last run): build {attrs['time_build']:.2f} s (generation "
           f"and calibration), factorisation {attrs['time_setup']:.2f} s, loop "
           f"{attrs['time_loop']:.2f} s")
-    gen = statistics.median(p[1] for p in phases)
-    cal = statistics.median(p[2] for p in phases)
-    print(f"CPU alone (median of {args.repeat}): generation {gen:.2f} s, calibration {cal:.2f} "
-          f"s; E_model = {phases[0][3] / 1e9:.4f} GPa, nu_model = {phases[0][4]:.4f}")
 
 
 if __name__ == "__main__":
