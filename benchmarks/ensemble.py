@@ -50,19 +50,30 @@ def at_half(comparison):
     return row["a_rel"], row["N_dem"], row["N_ref"]
 
 
+def demfat(*args):
+    """stdout of a demfat command, or raise RuntimeError with its error line."""
+    proc = subprocess.run(DEMFAT + [str(a) for a in args], capture_output=True, text=True)
+    if proc.returncode:
+        raise RuntimeError(f"demfat {args[0]} {args[1]}: {proc.stderr.strip()}")
+    return proc.stdout
+
+
 def run_one(case):
-    """Run a case (unless its result exists) and compare it; a dict of the figures."""
+    """Run a case (unless its result exists) and compare it: a dict of the figures, or of the
+    failure (``error``)."""
     out = case.with_suffix(".h5")
-    if not out.exists():
-        subprocess.run(DEMFAT + ["run", str(case), "-o", str(out), "--quiet"], check=True)
-    comp = json.loads(subprocess.run(DEMFAT + ["compare", "compliance", "--json", str(out)],
-                                     capture_output=True, text=True, check=True).stdout)[0]
-    theory = json.loads(subprocess.run(DEMFAT + ["compare", "theory", "--json", str(out)],
-                                       capture_output=True, text=True, check=True).stdout)[0]
-    a_comp, n_at, n_comp = at_half(comp["dem_vs_compliance"])
-    _, n_dem, n_theory = at_half(theory)
-    return dict(name=case.stem, path=out, N=n_dem, N_theory=n_theory, a_compliance=a_comp,
-                compliance=n_at / n_comp - 1)
+    row = dict(name=case.stem, path=out)
+    try:
+        if not out.exists():
+            demfat("run", case, "-o", out, "--quiet")
+        _, row["N"], row["N_theory"] = at_half(json.loads(demfat("compare", "theory",
+                                                                 "--json", out))[0])
+        comp = json.loads(demfat("compare", "compliance", "--json", out))[0]
+        row["a_compliance"], n_at, n_comp = at_half(comp["dem_vs_compliance"])
+        row["compliance"] = n_at / n_comp - 1
+    except RuntimeError as exc:
+        row["error"] = str(exc)
+    return row
 
 
 def main():
@@ -80,20 +91,24 @@ def main():
         rows = list(pool.map(run_one, cases))
     print(f"{'result':<22}{'N(a/b=0.5)':>11}{'vs theory':>11}{'vs compliance (at a/b)':>24}")
     for r in rows:
-        print(f"{r['name']:<22}{r['N']:11.6g}{100 * (r['N'] / r['N_theory'] - 1):+10.2f}%"
-              f"{100 * r['compliance']:+15.3f}% ({r['a_compliance']:.2f})")
-    random = [r["N"] for r in rows[:args.seeds]]
+        text = f"{r['name']:<22}"
+        if "N" in r:
+            text += f"{r['N']:11.6g}{100 * (r['N'] / r['N_theory'] - 1):+10.2f}%"
+        if "compliance" in r:
+            text += f"{100 * r['compliance']:+15.3f}% ({r['a_compliance']:.2f})"
+        print(text + (f"  {r['error']}" if "error" in r else ""))
+    random = [r["N"] for r in rows[:args.seeds] if "N" in r]
     mean = statistics.fmean(random)
     cv = statistics.stdev(random) / mean if len(random) > 1 else float("nan")
-    theory = rows[0]["N_theory"]
-    square, hexagonal = rows[-2]["N"], rows[-1]["N"]
+    theory = next(r["N_theory"] for r in rows if "N_theory" in r)
+    square, hexagonal = rows[-2].get("N", float("nan")), rows[-1].get("N", float("nan"))
     lives = [square, hexagonal, mean]
     print(f"random ensemble ({len(random)} seeds): mean N {mean:.6g}, {100 * (mean / theory - 1):+.2f} "
           f"% of theory ({theory:.6g}), coefficient of variation {100 * cv:.2f} %")
     print(f"transferability: square {square:.6g}, hex {hexagonal:.6g}, random mean {mean:.6g}; "
           f"largest / smallest - 1 = {100 * (max(lives) / min(lives) - 1):.2f} %")
-    subprocess.run(DEMFAT + ["plot", "crack", *[str(r["path"]) for r in rows[:args.seeds]],
-                             "-o", str(args.out)], check=True)
+    demfat("plot", "crack", *[r["path"] for r in rows[:args.seeds] if r["path"].exists()],
+           "-o", args.out)
     print(f"crack paths of the random plates: {args.out}/")
 
 
