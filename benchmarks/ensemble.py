@@ -29,13 +29,14 @@ DEMFAT = [sys.executable, "-m", "demfat"]
 
 
 def lattice_case(folder, kind, d):
-    """The plate of random_plate.CASE on a square (nu = 0) or hex (nu = 0.2) lattice."""
+    """The plate of random_plate.CASE on a square (nu = 0, not given) or hex (nu = 0.2)
+    lattice."""
     name = f"{kind}_d{d * 1e3:g}mm".replace(".", "p")
     text = CASE.format(name=name, d=d, seed=0, width=WIDTH, height=HEIGHT, a0=A0, M=1.25,
                        a_rel=A_REL)
     text = text.replace('kind = "random"', f'kind = "{kind}"').replace("seed = 0\n", "")
-    if kind == "square":
-        text = text.replace("nu = 0.2", "nu = 0.0")
+    if kind == "square":  # nu = 0 by construction (k_s = k_n)
+        text = text.replace("nu = 0.2\n", "")
     path = Path(folder) / f"{name}.toml"
     path.write_text(text)
     return path
@@ -107,7 +108,7 @@ def main():
           f"% of theory ({theory:.6g}), coefficient of variation {100 * cv:.2f} %")
     print(f"transferability: square {square:.6g}, hex {hexagonal:.6g}, random mean {mean:.6g}; "
           f"largest / smallest - 1 = {100 * (max(lives) / min(lives) - 1):.2f} %")
-    demfat("plot", "crack", *[r["path"] for r in rows[:args.seeds] if r["path"].exists()],
+    demfat("plot", "crack", *[r["path"] for r in rows[:args.seeds] if "error" not in r],
            "-o", args.out)
     print(f"crack paths of the random plates: {args.out}/")
 
