@@ -7,7 +7,7 @@ fresh process, median of ``--repeat`` runs (numba caches warm: one untimed run f
 second child process times the generation and the calibration alone (CPU seconds), and the
 result file gives the run's own split.
 
-    python benchmarks/random_plate.py [--repeat 3] [--particles 100000] [--seed 1]
+    python benchmarks/random_plate.py [--repeat 3] [--particles 100000] [--seed 2]
 """
 
 import argparse
@@ -83,7 +83,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--particles", type=int, default=100_000)
-    parser.add_argument("--seed", type=int, default=1)
+    # seed 1 at 0.41 mm leaves a loose disc on the initial crack (docs/packings.md)
+    parser.add_argument("--seed", type=int, default=2)
     args = parser.parse_args()
     d = round(math.sqrt(WIDTH * HEIGHT / (args.particles * AREA_PER_DISC)) * 1e-3, 5)
     code = PHASES.format(width=WIDTH, height=HEIGHT, d=d, seed=args.seed)
