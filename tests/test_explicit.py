@@ -33,7 +33,8 @@ def test_intact_plate(plate_d4):
     assert solver.last_ratio < 1e-6 and 0 < solver.last_sweeps < 2_000
 
 
-@pytest.mark.parametrize("damping", ["adaptive", "local", "viscous"])
+@pytest.mark.parametrize("damping", ["adaptive", "local",
+                                     pytest.param("viscous", marks=pytest.mark.slow)])
 def test_cracked_plate_matches_implicit(plate_d4, damping):
     """With the initial cracks: delta_bar within 6e-6 (measured 2.0e-6 local, 3.9e-8
     viscous) and the tip contacts' normal displacements within 1e-4 (measured 2.7e-5,
@@ -184,7 +185,8 @@ def test_one_pass_sweep_equals_two_passes(plate_d4, damping, sweeps, threads, fl
     assert np.abs(solver._u - u).max() < 1e-12 * np.abs(u).max()
 
 
-@pytest.mark.parametrize("damping", ["local", "viscous"])
+@pytest.mark.parametrize("damping", ["local",
+                                     pytest.param("viscous", marks=pytest.mark.slow)])
 def test_two_threads_sweep_bit_for_bit(plate_d4, damping):
     """The race-free two-block kernel sums every particle's forces in the one-block order:
     after the same 30 sweeps the two-thread state equals the one-thread state bit for bit
