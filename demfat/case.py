@@ -472,6 +472,8 @@ class Case:
                     value = self.ref_length
                 if value is None and name == "specimen" and f.name == "initial_p":
                     continue
+                if name == "material" and f.name == "nu" and self.packing.kind == "square":
+                    continue  # 0 by definition of the square lattice (k_s = k_n written)
                 if name == "material" and value is None:
                     if self.packing.kind != "square" or f.name == "nu":
                         continue  # calibrated on the packing, not a case value

@@ -302,3 +302,15 @@ def test_resolved_case_reads_back(packing, material):
     case = parse_case(CASE.format(packing=packing, material=material), "c.toml")
     again = parse_case(case.resolved_toml(), "resolved.toml")
     assert again.resolved() == case.resolved()
+
+
+def test_square_case_with_explicit_nu_reads_back():
+    """A square case that states nu = 0 resolves to a case that parses again (the resolved
+    case writes k_n, k_s, and nu with them would be refused)."""
+    from conftest import CASES
+    from demfat.case import parse_case
+
+    text = (CASES / "smoke.toml").read_text().replace("[material]", "[material]\nnu = 0.0")
+    case = parse_case(text, "smoke-nu.toml")
+    again = parse_case(case.resolved_toml(), "resolved.toml")
+    assert again.kn == case.kn and again.ks == case.ks
