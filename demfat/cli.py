@@ -513,9 +513,9 @@ def reference(output: Optional[Path] = typer.Option(None, "-o", "--output", meta
     if output is None:
         typer.echo(text, nl=False)
         return
-    from demfat.reference import write_reference
+    from demfat.files import write_text
 
-    _guard(lambda: write_reference(output, text))
+    _guard(lambda: write_text(output, text))
 
 
 def main():

@@ -61,21 +61,28 @@ def writable_folder(folder, what="output folder") -> Path:
     return folder
 
 
+def replace_atomically(path, write, suffix=".tmp", what="it") -> Path:
+    """Call ``write(tmp)`` on a unique temporary file beside ``path``, then rename it over
+    ``path``; InputError naming ``what`` if it cannot be written. Returns ``path``."""
+    path = Path(path)
+    tmp = temporary(path, suffix)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write {what} ({_reason(exc)})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def write_text(path, text: str) -> Path:
     """Write a text file atomically (unique temporary file, then rename); InputError if it
     cannot be written."""
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a file name")
-    tmp = temporary(path, ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write it ({_reason(exc)})") from None
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 @contextmanager

@@ -4,7 +4,6 @@ Matplotlib ``Figure`` objects with the Agg canvas: no pyplot, no display needed.
 drawn as a line, the DEM as a line with sparse markers; every axis carries its unit.
 """
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -213,18 +212,10 @@ def spectrum_figure(time, load, count, path):
 
 def save_figure(fig, path, fmt):
     """Draw into a unique temporary file, then rename it over ``path``; returns ``path``."""
-    from demfat.errors import InputError
-    from demfat.files import temporary
+    from demfat.files import replace_atomically
 
-    tmp = temporary(path, f".{fmt}")
-    try:
-        fig.savefig(tmp, dpi=150, format=fmt)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write the figure ({exc.strerror})") from None
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=150, format=fmt),
+                              f".{fmt}", "the figure")
 
 
 def make_figures(results, figures=FIGURES, out_dir=".", fmt="png", data=None):

@@ -3,12 +3,8 @@
 
 import dataclasses
 import math
-import os
-import tempfile
-from pathlib import Path
 
 from demfat import case as schema
-from demfat.errors import InputError
 
 HEADER = """# Case-file reference
 
@@ -79,18 +75,3 @@ def _rows(fields):
         rows.append("| " + " | ".join(_cell(c) for c in row) + " |")
     return rows
 
-
-def write_reference(path, text) -> None:
-    """Write ``text`` to ``path`` atomically (a unique temporary file beside it, renamed)."""
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write the reference here ({exc.strerror})") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise InputError(f"{path}: cannot write the reference ({exc.strerror})") from None
