@@ -97,9 +97,9 @@ class GrowthModel:
 
     def boundaries(self, c, m):
         """N at the contact boundaries a_break, with N = N0 at the initial crack."""
-        from demfat.compare import paris_cycles
+        from demfat.compare import contact_cycles
 
-        n = paris_cycles(self.g, self.length, self.modulus, c, m, self.k_ref)
+        n = contact_cycles(self.g, self.length, self.modulus, c, m, self.k_ref)
         return self.n_start + n - np.interp(self.a_start, self.a_break, n)
 
 

@@ -282,7 +282,7 @@ def _loop_g(result, contacts):
     return out
 
 
-def paris_cycles(g, length, modulus, c, m, k_ref):
+def contact_cycles(g, length, modulus, c, m, k_ref):
     """N at the contact boundaries (0 at the first) when contact j, of extension length l_c,j,
     is crossed at its constant G_j: l_c,j / (C (sqrt(G_j E)/K_ref)^M) cycles (Eq. 16)."""
     rate = paris_rate(np.asarray(g, float), modulus, c, m, k_ref)
@@ -310,7 +310,7 @@ def compliance_curve(result: Result) -> ComplianceCurve:
     # energy released is linear in a_c, Eq. 10-12 with the contact's constant p), so the crack
     # crosses it in l_c / (C (sqrt(G_j E)/K_ref)^M) cycles, at a constant rate.
     a_break = curve.a_break
-    n_cycles = paris_cycles(curve.g, curve.length, e, pa.C, pa.M, pa.K_ref)
+    n_cycles = contact_cycles(curve.g, curve.length, e, pa.C, pa.M, pa.K_ref)
     # N0 at the run's initial crack (a partly cracked first contact: the rest of it).
     a_start = float(result.history["a"][0])
     psi = n_cycles - np.interp(a_start, a_break, n_cycles)

@@ -103,7 +103,6 @@ class FatigueOutcome:
     wall_time: float = 0.0  #: s, the whole loop
     tip_move_time: float = 0.0  #: s of wall_time spent moving tips (full solves, tip search)
     tip_moves: int = 0  #: number of tip moves (steps that broke at least one contact)
-    wall_time: float = 0.0
     initial_tip: dict = field(default_factory=dict)  #: a partial initial crack's start
     events: list = field(default_factory=list)  #: crackfront.Event of the run, in order
 

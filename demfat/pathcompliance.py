@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from demfat.compare import paris_cycles
+from demfat.compare import contact_cycles
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ def tip_cycles(order, g, modulus, c, m, k_ref, n0):
     lengths = np.array([b.length for b in order])
     for k in np.unique(tips):
         rows = np.flatnonzero(tips == k)
-        out[rows] = n0 + paris_cycles(g[rows], lengths[rows], modulus, c, m, k_ref)[1:]
+        out[rows] = n0 + contact_cycles(g[rows], lengths[rows], modulus, c, m, k_ref)[1:]
     return out
 
 

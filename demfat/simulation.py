@@ -164,7 +164,8 @@ def check_first_rate(case: Case) -> None:
     """Refuse a case whose Paris rate (Eq. 16) at the initial crack is not a usable float:
     with G = K^2/E of the LEFM formula at a0 + d/2 (Eq. 17; beam: Guinea et al.), the rate must
     be finite and the cycles to cross the first contact, d / rate, finite (each key may be
-    within its bounds and the combination still overflow: C, M, K_ref, the load and E)."""
+    within its bounds and the combination still overflow: C, M, K_ref, the load and E); under
+    a spectrum, the rate of its largest block too."""
     from demfat.specimens import k_solution, stress_intensity
     from demfat.theory import beam_k, plate_k
 
@@ -183,6 +184,13 @@ def check_first_rate(case: Case) -> None:
         k, modulus = np.float64(k), np.float64(modulus)  # numpy floats overflow to inf
         rate = float(paris_rate.py_func(k * k / modulus, modulus, pa.C, pa.M, pa.K_ref))
         cycles = d / rate if rate > 0 else np.inf
+        spectrum = case.spectrum  # its largest block multiplies the rate by phi_max
+        fastest = rate * float(np.max(spectrum.rate_factor)) if spectrum else rate
+    if np.isfinite(rate) and rate > 0 and np.isfinite(cycles) and not np.isfinite(fastest):
+        raise CaseError(f"{case.source}: [loading] the largest block of the spectrum multiplies "
+                        f"the Paris rate (Eq. 16) at the initial crack, {rate:g} m/cycle, by "
+                        f"(s g(R))^M and gives {fastest:g}: not a number the loop can step "
+                        "with; check the blocks' max against the reference load, and M")
     if not (np.isfinite(rate) and rate > 0 and np.isfinite(cycles)):
         raise CaseError(f"{case.source}: [paris] C = {pa.C:g}, M = {pa.M:g}, K_ref = "
                         f"{pa.K_ref:g} with the load give a Paris rate (Eq. 16) of {rate:g} "

@@ -157,6 +157,17 @@ def test_overflowing_paris_rate_is_refused_before_running(tmp_path):
     assert not list(tmp_path.glob("o.h5*"))
 
 
+def test_overflowing_block_rate_is_refused_before_running(tmp_path):
+    """A block whose peak is so far above the reference load that its rate factor (s g(R))^M
+    overflows, though the reference rate is finite: validate refuses, naming [loading]."""
+    case = tmp_path / "blocks.toml"
+    text = (CASES / "plate_blocks.toml").read_text()
+    case.write_text(text.replace("M = 1.25", "M = 100\nK_ref = 2e5").replace(
+        "max = 0.7e6", "max = 1e10"))
+    line = refused("validate", case)
+    assert "[loading] the largest block" in line and "gives inf" in line
+
+
 # -- 4. name length --------------------------------------------------------------------------
 def test_case_name_too_long_for_its_file_names(tmp_path, monkeypatch):
     """validate refuses a [case] name of 252 characters (run would fail on Errno 36); the
