@@ -124,7 +124,7 @@ def theory_curve(result: Result, spectrum=None):
 
 def spectrum_notes(result: Result, th) -> list:
     """Lines on the spectrum under the theory table: its blocks and the equivalent constant
-    amplitude s_eq (DESIGN 7.4) with the theory's N at it, for reference."""
+    amplitude s_eq (docs/spectra.md) with the theory's N at it, for reference."""
     spectrum = result_spectrum(result)
     if spectrum is None:
         return []

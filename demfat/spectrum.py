@@ -1,5 +1,5 @@
 """Loading spectra: blocks of cycles at a load level and stress ratio, and the Paris rate each
-block gives relative to the reference 0 -> max cycle of the paper (DESIGN 7, docs/spectra.md).
+block gives relative to the reference 0 -> max cycle of the paper (docs/spectra.md).
 
 The model is linear elastic at fixed damage: under s times the reference load every force and
 displacement is s times the reference one, so G = s^2 G_ref and K_max = s K_ref with
@@ -77,7 +77,7 @@ class Spectrum:
 
     @property
     def equivalent_level(self) -> float:
-        """s_eq of the 0 -> max constant amplitude with the same mean rate (DESIGN 7.4):
+        """s_eq of the 0 -> max constant amplitude with the same mean rate (docs/spectra.md):
         (sum n_i (s_i g_i)^M / sum n_i)^(1/M), which is (sum n_i s_i^M / sum n_i)^(1/M) when
         every R_i = 0."""
         return self.mean_rate_factor ** (1.0 / self.paris_m)

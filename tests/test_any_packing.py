@@ -69,7 +69,7 @@ def test_hex_plate_loads_and_constraints():
     sigma 2b w each way with no couple (odd and even rows are shifted by d/2), the three
     rigid-body constraints then carry no reaction (no zero-energy rotation mode with
     k_s > 0), and the intact plate's modulus converges, at first order in d/W, to the hex
-    closed form E = 2 sqrt(3) k_n (k_n + k_s) / [t (3 k_n + k_s)] (DESIGN 6.2; k_s = k_n:
+    closed form E = 2 sqrt(3) k_n (k_n + k_s) / [t (3 k_n + k_s)] (docs/packings.md; k_s = k_n:
     nu = 0, E = sqrt(3) k_n / t). Measured: -2.70 % at 40 and -1.31 % at 80 particles wide,
     extrapolated +0.09 %."""
     deviation = []
@@ -148,7 +148,7 @@ def test_hex_lattice_g_matches_lefm_per_projected_length():
     (nu = 0, E = sqrt(3) k_n / t): breaking the bonds across mid-height one pair at a time,
     G per unit l_c (the facet projected on the crack) is K^2/E of Eq. 17 within 5 % for
     0.28 <= a/b <= 0.78. Measured 0.973-1.023; per unit raw facet length it would be
-    sqrt(3)/2 of that (DESIGN 6.4 measured 0.953-0.992 at nu = 0.2)."""
+    sqrt(3)/2 of that (docs/packings.md measured 0.953-0.992 at nu = 0.2)."""
     from conftest import crack_line
     from demfat.compliance import break_sequence
     from demfat.theory import plate_k

@@ -258,7 +258,7 @@ def test_run_summary_reports_dimensions_and_initial_p(tmp_path):
 
 def test_paper_scheme_starts_the_partial_tip_too(tmp_path):
     """The paper's scheme (Eq. 14 increments, fixed dD) starts from the same partial tip and
-    converges to the compliance prediction at first order in dD (DESIGN 2.7): N below it
+    converges to the compliance prediction at first order in dD (docs/model.md): N below it
     (the increment over-predicts dD, the crack runs fast), the gap halving with dD. Measured
     at d = 4 mm, a/H = 0.3-0.5: -5.7 to -5.8 % at dD = 2e-3, -2.9 to -3.0 % at 1e-3, -1.5 % at
     5e-4 (ratios 1.95-1.97)."""

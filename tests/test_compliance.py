@@ -12,7 +12,7 @@ from demfat.theory import plate_k
 @pytest.mark.parametrize("d, tolerance", [(2e-3, 0.06), (1e-3, 0.03)])
 def test_lattice_g_matches_lefm(plate_factory, d, tolerance):
     """G_lattice / (K^2/E at a + d/2) within 6 % (d = 2 mm) and 3 % (d = 1 mm) of 1 for
-    0.16 <= a/b <= 0.8 (DESIGN 2.6)."""
+    0.16 <= a/b <= 0.8 (docs/model.md)."""
     b = PLATE["width"] / 2
     a_start = 4 * d
     sp = plate_factory(d, crack_length=a_start)

@@ -1,4 +1,4 @@
-"""Energy identity and constant p inside one contact (DESIGN 2.4, 2.5) on the cracked plate."""
+"""Energy identity and constant p inside one contact (docs/model.md) on the cracked plate."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The intact lattice against closed forms: plate displacement and patch tests (DESIGN 2.1-2.3)."""
+"""The intact lattice against closed forms: plate displacement and patch tests (docs/validation.md)."""
 
 import numpy as np
 import pytest

@@ -135,7 +135,7 @@ def test_same_seed_same_packing_bit_for_bit():
 
 
 def test_hex_closed_form_round_trip():
-    """hex_stiffness inverts hex_moduli (DESIGN 6.2); nu = 0 gives k_s = k_n."""
+    """hex_stiffness inverts hex_moduli (docs/packings.md); nu = 0 gives k_s = k_n."""
     for nu in (0.0, 0.1, 0.2, 0.3):
         kn, ks = hex_stiffness(10e9, nu, 0.5)
         E, nu_back = hex_moduli(kn, ks, 0.5)

@@ -74,7 +74,7 @@ def test_plate_d2_history_is_consistent(plate_d2):
                                                      ("plate_d1", 0.03, 0.004)])
 def test_other_plates_complete(tmp_path, name, n_tol, ratio_tol):
     """d = 4 and 1 mm complete; their N at a/b = 0.5, 0.8 stay near theory (measured -4.1,
-    -4.2 % at d = 4 mm, the coarsest lattice, whose G is 4-9 % high, DESIGN 2.6; -0.9, -1.2 %
+    -4.2 % at d = 4 mm, the coarsest lattice, whose G is 4-9 % high, docs/model.md; -0.9, -1.2 %
     at d = 1 mm) and their initial ratios near LEFM (measured 0.9233 against 0.9318 and
     0.9314 against 0.9330: the gap halves with d)."""
     out = tmp_path / f"{name}.h5"
@@ -89,7 +89,7 @@ def test_other_plates_complete(tmp_path, name, n_tol, ratio_tol):
 
 @pytest.mark.slow
 def test_step_control_converges(tmp_path):
-    """Halving dD_max shrinks the gap to theory at a/b = 0.5 (DESIGN 2.7: first order)."""
+    """Halving dD_max shrinks the gap to theory at a/b = 0.5 (docs/model.md: first order)."""
     case = (CASES / "plate_d2.toml").read_text()
     gaps = []
     for cap in (4e-3, 2e-3, 1e-3, 5e-4):

@@ -26,7 +26,7 @@ def _loading(extra):
 @pytest.mark.parametrize("ratio", [0.0, 0.1, 0.5, 0.9])
 def test_effective_range_is_one_minus_r_not_g_max_minus_g_min(ratio):
     """dK = (1 - R) K_max, so with M = 2 the rate factor is dG_eff / G_max = (1 - R)^2, not
-    (G_max - G_min) / G_max = 1 - R^2 (DESIGN 7.1)."""
+    (G_max - G_min) / G_max = 1 - R^2 (docs/spectra.md)."""
     phi = Spectrum.constant(ratio, 2.0).rate_factor[0]
     assert phi == pytest.approx((1 - ratio) ** 2, rel=1e-15)
     if ratio > 0:
@@ -58,7 +58,7 @@ def test_block_boundaries():
 
 
 def test_equivalent_level():
-    """s_eq = (sum n s^M / sum n)^(1/M) (DESIGN 7.4), written out for two blocks."""
+    """s_eq = (sum n s^M / sum n)^(1/M) (docs/spectra.md), written out for two blocks."""
     sp = Spectrum(np.array([10.0, 30.0]), np.array([1.0, 0.7]), np.zeros(2), M)
     assert sp.equivalent_level == pytest.approx(((10 + 30 * 0.7**M) / 40) ** (1 / M), 1e-15)
 
