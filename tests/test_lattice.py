@@ -1,4 +1,5 @@
-"""The intact lattice against closed forms: plate displacement and patch tests (docs/validation.md)."""
+"""The intact lattice against closed forms: plate displacement and patch tests
+(docs/validation.md)."""
 
 import numpy as np
 import pytest
