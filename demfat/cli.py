@@ -96,7 +96,11 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
                                               help="Result file (default: the case's output "
                                                    "path, or outputs/<case name>.h5)."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing result."),
-        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary.")):
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary."),
+        resume: Optional[Path] = typer.Option(
+            None, "--resume", metavar="RESULT.h5",
+            help="Continue this interrupted result of the case from its last state (written "
+                 "over it, or to -o).")):
     """Run the fatigue simulation of a case and write its HDF5 history."""
     stop = _StopRequest()
     previous = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
@@ -113,12 +117,12 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         if validity_note(case):  # the run goes on; compare theory says so again
             typer.echo(validity_note(case), err=True)
         if quiet:
-            summary = run_case(case, output, force, should_stop=stop.is_set)
+            summary = run_case(case, output, force, should_stop=stop.is_set, resume=resume)
         else:
             with _Progress(case.a0_rel, case.fatigue.a_rel_max, case.case.name,
                            ref) as progress:
                 summary = run_case(case, output, force, on_progress=progress,
-                                   should_stop=stop.is_set)
+                                   should_stop=stop.is_set, resume=resume)
                 progress(summary.steps, summary.n_cycles, summary.a_rel, final=True)
     except InputError as exc:
         _fail(str(exc), 2)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from demfat import schemes, stepping
+from demfat import loopstate, schemes, stepping
 from demfat.crackfront import CrackFronts, initiate
 from demfat.blocks import Blocks, SpectrumStop
 from demfat.errors import SingularStiffness, SolverFailure
@@ -111,8 +111,10 @@ class FatigueOutcome:
 class _History:
     """Fixed-size row buffer handed to ``on_records`` when full and at the end."""
 
-    def __init__(self, n_tips, size, sink):
+    def __init__(self, n_tips, size, sink, rows=0):
         self.size, self.sink, self.n = size, sink, 0
+        self.written = rows  #: rows handed to the sink so far
+        self.flushed = True  #: rows handed to the sink since the loop's last state
         self.data = {k: np.zeros((size, n_tips) if per_tip else size,
                                  np.int64 if k in INTEGER_HISTORY else float)
                      for k, (per_tip, _, _) in HISTORY.items()}
@@ -128,12 +130,15 @@ class _History:
     def flush(self):
         if self.n and self.sink is not None:
             self.sink({k: v[: self.n].copy() for k, v in self.data.items()})
+            self.written += self.n
+            self.flushed = True
         self.n = 0
 
 
 def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: float,
                 on_records=None, on_progress=None, chunk: int = 4096,
-                should_stop=None, on_tip_move=None) -> FatigueOutcome:
+                should_stop=None, on_tip_move=None, on_state=None,
+                resume=None, stop_after=None) -> FatigueOutcome:
     """Run the Sec. 3.2 loop on ``specimen`` with ``solver`` until a stop limit.
 
     ``on_records(dict of arrays)`` receives the history in blocks of rows; ``on_progress(steps,
@@ -142,13 +147,23 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     "interrupted"; a solver failure ends it with status "failed". Rows computed before either
     are delivered. ``on_tip_move(bonds broken since the start, N, mean a (m), solver)`` is
     called after each tip move, with the solver at the new tips' start.
+
+    ``on_state(arrays, attrs)`` (``demfat.loopstate.capture``) receives the loop's state
+    between two steps, after the history rows up to it have gone to ``on_records``: at the
+    first step, after each block of rows and when the run stops on ``should_stop``.
+    ``resume`` = (arrays, attrs) of such a state, and the loop goes on from there, with the
+    solver built as for a new run: the rows that follow are those the run would have written.
+    A stop request ends the run at the next such point (after a tip move in progress);
+    ``stop_after`` = K requests it after step K exactly (what Ctrl-C there does).
     """
     loop = _Loop(specimen, solver, settings, delta_bar_intact, on_progress, should_stop,
-                 on_tip_move)
-    history = _History(specimen.n_tips, chunk, on_records)
+                 on_tip_move, on_state)
+    loop.stop_after = stop_after
+    rows = 0 if resume is None else int(resume[1]["rows"])
+    history = _History(specimen.n_tips, chunk, on_records, rows)
     start = time.perf_counter()
     try:
-        status, reason = "complete", loop.run(history)
+        status, reason = "complete", loop.run(history, resume)
     except SolverFailure as exc:
         status, reason = "failed", str(exc)
     except (FinalFracture, SpectrumStop) as exc:
@@ -168,10 +183,11 @@ class _Loop:
     """The driver: steps, stop limits, history rows and tip moves."""
 
     def __init__(self, specimen, solver, settings, delta_bar_intact, on_progress,
-                 should_stop=None, on_tip_move=None):
+                 should_stop=None, on_tip_move=None, on_state=None):
         self.sp, self.solver, self.s = specimen, solver, settings
         self.should_stop, self.on_progress = should_stop, on_progress
-        self.on_tip_move = on_tip_move
+        self.on_tip_move, self.on_state = on_tip_move, on_state
+        self.stop_requested, self.stop_after = False, None
         self.dbar0 = delta_bar_intact
         self.t = TipState(specimen, settings.n_start)
         self.search = TipSearch(specimen, settings.tip_radius)
@@ -180,8 +196,6 @@ class _Loop:
         self.blocks = None if settings.spectrum is None else Blocks(settings.spectrum, settings)
         self.tip_move_time, self.tip_moves, self.last_report = 0.0, 0, 0
         self.ends = np.zeros(specimen.n_tips, np.bool_)
-        if self.t.partial.any():
-            init_partial(self.t, solver, settings.d1)
 
     def record(self, history, dn_step):
         """Append the current state as a history row; returns a / ref_length."""
@@ -193,15 +207,27 @@ class _Loop:
                                   self.solver.delta_bar(), self.dbar0, self.sp.ref_length,
                                   _rows(h), _tip_rows(h), h["tip_contact"], i)
 
-    def run(self, history):
+    def start(self, history):
+        """The initial crack: the first history row and the start of every tip's contact."""
         s, t = self.s, self.t
+        if t.partial.any():
+            init_partial(t, self.solver, s.d1)
         for k in initiate(t, self.solver, self.sp):
             self.fronts.restart(k, int(t.tips[k]))
         t.force, t.delta, t.k0 = t.measure(self.solver)
         self.record(history, 0.0)
         start_contacts(t, self.solver, np.ones(self.sp.n_tips, np.bool_), s.d1)
+
+    def run(self, history, resume=None):
+        s = self.s
+        if resume is None:
+            self.start(history)
+        else:
+            loopstate.restore(self, *resume)
+            history.flushed = False  # the state resumed from is the file's
         compiled = s.scheme == "paper" and self.blocks is None
         while True:
+            self.checkpoint(history)
             event = self.compiled_steps(history) if compiled else None
             if event is None:  # no compiled path for this solver or state: one step here
                 event = self.python_step(history)
@@ -213,14 +239,29 @@ class _Loop:
             if reason:
                 return reason
 
+    def checkpoint(self, history):
+        """Between two steps: a full row buffer goes to the sink; the state goes to
+        ``on_state`` after rows went out since the last one, and when a stop was asked for
+        (which then ends the run: KeyboardInterrupt)."""
+        if history.n == history.size:
+            history.flush()
+        if self.on_state is not None and (history.flushed or self.stop_requested):
+            history.flush()
+            self.on_state(*loopstate.capture(self, history.written))
+            history.flushed = False
+        if self.stop_requested:
+            raise KeyboardInterrupt
+
     def after_step(self):
-        """Progress report and the cooperative stop, between steps."""
+        """Progress report and the cooperative stop request, between steps."""
         t = self.t
         if self.on_progress is not None and t.steps - self.last_report >= 200:
             self.last_report = t.steps
             self.on_progress(t.steps, t.n_cycles, t.a_rel())
         if self.should_stop is not None and self.should_stop():
-            raise KeyboardInterrupt
+            self.stop_requested = True
+        if self.stop_after is not None and t.steps >= self.stop_after:
+            self.stop_requested = True
 
     def python_step(self, history):
         """One step of either scheme through the Solver interface; returns an event code."""
@@ -269,10 +310,10 @@ class _Loop:
         h = history.data
         kn, ks = self.sp.kn[t.tips], self.sp.ks[t.tips]
         event = stepping.CONTINUE
-        while event == stepping.CONTINUE:
-            if history.n == history.size:
-                history.flush()
+        while event == stepping.CONTINUE and history.n < history.size:
             stop = min(history.size, history.n + 2000)  # back here for progress and Ctrl-C
+            if self.stop_after is not None:
+                stop = min(stop, history.n + max(self.stop_after - t.steps, 1))
             event, count = stepping.paper_steps(
                 t.state, t.counters, t.tips, t.ell, t.base, ga, ya, gza, gxb, d_base, kn, ks,
                 params, _rows(h), _tip_rows(h), h["tip_contact"], history.n, stop, DET_MIN,
@@ -284,6 +325,8 @@ class _Loop:
                 raise SingularStiffness("stiffness matrix became singular: part of the "
                                         "specimen is free to move (tip update)")
             self.after_step()
+            if self.stop_requested:
+                break  # to the loop's checkpoint, which stops
         self.solver.set_damage(t.tips, t.D)
         self.ends = t.D == 1.0  # only a contact broken in the last step has D = 1 here
         if self.ends.any():

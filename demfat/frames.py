@@ -85,6 +85,17 @@ class FrameRecorder:
     def start(self, solver, n_start):
         self.take(solver, n_start, initial_crack_length(self.specimen), 0)
 
+    def state(self) -> dict:
+        """What a resumed run needs to go on taking frames (attributes of /state)."""
+        n, broken = self.last if self.last else (np.nan, -1)
+        return dict(frames=self.count, frames_last_N=n, frames_last_broken=broken)
+
+    def restore(self, attrs):
+        """Back to a ``state``."""
+        self.count = int(attrs.get("frames", 0))
+        broken = int(attrs.get("frames_last_broken", -1))
+        self.last = None if broken < 0 else (float(attrs["frames_last_N"]), broken)
+
     def __call__(self, broken, n_cycles, a, solver):
         """The loop's tip-move callback: a frame when another K bonds have broken."""
         done = self.last[1] if self.last else 0

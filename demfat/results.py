@@ -18,17 +18,18 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from demfat import __version__
+from demfat import __version__, resultstate
 from demfat.errors import InputError
 from demfat.fatigue import HISTORY, INTEGER_HISTORY
 from demfat.files import result_lock, temporary
 from demfat.frames import FIELDS, Frame
 
 FORMAT = "demfat-result"
+#: 3: the loop's state under /state (``demfat.resultstate``), so that a run can be resumed;
 #: 2: every dataset chunked with a Fletcher-32 checksum, the TOML texts as UTF-8 byte arrays;
-#: 1: the same layout without checksums, texts as scalar strings (still read).
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+#: 1: the same layout without checksums, texts as scalar strings (2 and 1 still read).
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 #: HDF5 object headers and B-trees of the 1.10 format carry checksums of their own.
 LIBVER = ("v110", "latest")
 
@@ -143,6 +144,28 @@ class ResultWriter:
         self._write_lattice(specimen)
         self._specimen, self._points = specimen, specimen.packing.contact_points
         f.flush()
+
+    @classmethod
+    def continuing(cls, path, source, specimen, tmp, rows, frames):
+        """A writer that goes on with a copy of the result ``source`` in ``tmp``, cut back to
+        its loop state after ``rows`` history rows and ``frames`` frames (``resultstate``)."""
+        self = cls.__new__(cls)
+        self.path, self.tmp = Path(path), Path(tmp)
+        try:
+            shutil.copyfile(source, self.tmp)
+            self.file = h5py.File(self.tmp, "r+")
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write the result ({_reason(exc)})") from None
+        resultstate.rewind(self.file, rows, frames)
+        self.file.attrs.update(format_version=FORMAT_VERSION, demfat_version=__version__)
+        self._history = self.file["history"]
+        self._specimen, self._points = specimen, specimen.packing.contact_points
+        self.file.flush()
+        return self
+
+    def write_state(self, arrays, attrs):
+        """/state: the loop's state after the rows written so far (``demfat.loopstate``)."""
+        resultstate.write_state(self.file, arrays, attrs)
 
     def _write_lattice(self, specimen):
         pk = specimen.packing

@@ -1,6 +1,7 @@
 """`demfat run`: a case file in, a results file out."""
 
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.files import result_lock, temporary
 from demfat.frames import FrameRecorder
 from demfat.results import ResultWriter, check_output
+from demfat.resume import check_resumable
 from demfat.solvers import make_solver
 from demfat.errors import InputError, SolverFailure
 from demfat.specimen import Specimen, square_beam, square_plate
@@ -191,7 +193,7 @@ def check_first_rate(case: Case) -> None:
 
 
 def run_case(case: Case, output=None, force=False, on_progress=None,
-             should_stop=None) -> RunSummary:
+             should_stop=None, resume=None, stop_after=None) -> RunSummary:
     """Build the lattice, run the Sec. 3.2 fatigue loop and write the results file.
 
     The output is locked for the run's life (a second writer is refused) and written to a
@@ -200,20 +202,38 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
     returns True the run ends with status interrupted, keeping what it computed. A run that
     ends before its first history row (interrupted or failed in the set-up) writes nothing:
     an earlier result stays as it was.
+
+    ``resume``: a result of this case whose run was interrupted (``demfat.resume``); the run
+    goes on from its loop state and is written to ``output`` or, by default, over ``resume``
+    itself (atomically, under its lock), the history identical to an uninterrupted run's.
+    ``stop_after`` = K: the run stops as on Ctrl-C after its step K.
     """
-    path = Path(output) if output is not None else case.output_path
-    check_output(path, force, case.source)
+    source = None if resume is None else Path(resume)
+    path = Path(output) if output is not None else source or case.output_path
+    in_place = source is not None and path.exists() and path.samefile(source)
+    if not in_place:
+        check_output(path, force, case.source)
+    if source is not None:
+        check_resumable(case, source)  # refused before any set-up
     check_first_rate(case)
     case.spectrum  # a history's CSV is read and checked before any file is written
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{path}: cannot create its folder ({exc.strerror})") from None
-    with result_lock(path):
-        check_output(path, force, case.source)  # again: a run may have ended meanwhile
+    with ExitStack() as locks:
+        locks.enter_context(result_lock(path))
+        if not in_place:
+            check_output(path, force, case.source)  # again: a run may have ended meanwhile
+        previous = None
+        if source is not None:
+            if not in_place:
+                locks.enter_context(result_lock(source))
+            previous = check_resumable(case, source)  # again, under the lock
         tmp = temporary(path)
         try:
-            return _run_locked(case, path, tmp, on_progress, should_stop)
+            return _run_locked(case, path, tmp, on_progress, should_stop, previous,
+                               stop_after)
         finally:
             tmp.unlink(missing_ok=True)
 
@@ -241,7 +261,8 @@ def _ended_early(case, path, status, reason, wall):
                       float("nan"), case.n_particles, 0, case.solver.kind, wall, written=False)
 
 
-def _run_locked(case, path, tmp, on_progress, should_stop):
+def _run_locked(case, path, tmp, on_progress, should_stop, previous=None, stop_after=None):
+    """The run (``previous``: the Result, state arrays and attributes it resumes from)."""
     start = time.perf_counter()
     try:
         specimen, solver, dbar0, t_build, t_setup = interrupt.call(
@@ -251,9 +272,18 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
     except KeyboardInterrupt:
         return _ended_early(case, path, "interrupted", "interrupted by the user during the "
                             "set-up", time.perf_counter() - start)
-    writer = ResultWriter(path, case, specimen, specimen.n_tips, tmp)
-    writer.set_lattice_attrs(delta_bar_intact=dbar0)
-    last = {}
+    if previous is None:
+        writer = ResultWriter(path, case, specimen, specimen.n_tips, tmp)
+        writer.set_lattice_attrs(delta_bar_intact=dbar0)
+        last, resume, resumes = {}, None, 0
+    else:
+        result, arrays, attrs = previous
+        writer = ResultWriter.continuing(path, result.path, specimen, tmp, attrs["rows"],
+                                         attrs.get("frames", 0))
+        rows = attrs["rows"]
+        last = {k: v[rows - 1] for k, v in result.history.items()}
+        last["first_ratio"] = result.history["delta_ratio"][0]
+        resume, resumes = (arrays, attrs), int(result.attrs.get("resumes", 0)) + 1
 
     def on_records(rows):
         writer.append(rows)
@@ -268,10 +298,18 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
         frames = None
         if case.output.frames:
             frames = FrameRecorder(specimen, case.output.frames, writer.add_frame)
-            frames.start(solver, case.fatigue.N0)
+            if resume is None:
+                frames.start(solver, case.fatigue.N0)
+            else:
+                frames.restore(resume[1])
+
+        def on_state(arrays, attrs):
+            writer.write_state(arrays, dict(attrs, **(frames.state() if frames else {})))
+
         outcome = run_fatigue(specimen, solver, fatigue_settings(case), dbar0,
                               on_records=on_records, on_progress=on_progress,
-                              should_stop=should_stop, on_tip_move=frames)
+                              should_stop=should_stop, on_tip_move=frames, on_state=on_state,
+                              resume=resume, stop_after=stop_after)
         if frames is not None and outcome.status == "complete":
             frames.finish(solver, outcome.n_cycles, outcome.a_rel * specimen.ref_length,
                           sum(len(p) for p in outcome.crack_paths))
@@ -296,7 +334,7 @@ def _run_locked(case, path, tmp, on_progress, should_stop):
     writer.finish(outcome.status, outcome.stop_reason, outcome.damage, outcome.crack_paths,
                   outcome.contact_steps, events=outcome.events,
                   **{f"solver_{k}": v for k, v in stats.items()},
-                  **tip_attrs,
+                  **tip_attrs, resumes=resumes,
                   wall_time=t_finish - start, time_build=t_build, time_setup=t_setup,
                   time_loop=outcome.wall_time, time_tip_moves=outcome.tip_move_time,
                   tip_moves=outcome.tip_moves, final_N=outcome.n_cycles,

@@ -304,6 +304,28 @@ class ExplicitSolver:
         self._dyn[relaxation.LAM] = self._dyn[relaxation.BOUND]
         self._dirty = True
 
+    def checkpoint(self):
+        """What the solver carries between steps, as arrays (docs/results.md, /state): the
+        damage, the particles' state (the warm start), the adaptive damping's scalars and
+        the sweep counters."""
+        return dict(damage=self._d.copy(), particles=self._state.copy(), dyn=self._dyn.copy(),
+                    counters=np.array([self.sweeps_total, self._taken, self.solves,
+                                       self.last_sweeps, int(self._dirty)], np.int64),
+                    last_ratio=np.array([self.last_ratio]))
+
+    def restore(self, state):
+        """Back to a ``checkpoint`` of a solver built for the same specimen and settings."""
+        particles = np.asarray(state["particles"], float)
+        if particles.shape != self._state.shape:
+            raise ValueError("checkpoint of another lattice")
+        self._d = np.array(state["damage"], float)
+        self._state[...] = particles
+        self._dyn[...] = state["dyn"]
+        (self.sweeps_total, self._taken, self.solves, self.last_sweeps,
+         dirty) = (int(v) for v in state["counters"])
+        self._dirty = bool(dirty)
+        self.last_ratio = float(state["last_ratio"][0])
+
     def tip_system(self, contacts):
         """Not offered: every change goes through a relaxation of the whole lattice."""
         return None

@@ -161,6 +161,7 @@ class ImplicitSolver:
         self._hb = np.empty(0)
         self._base_w = np.empty(0)
         self._base_lu = None
+        self._batches: list[int] = []  # contacts that entered the base at each commit
         # x_b = K_b^-1 f is kept as x0 + K0^-1 U_b r_b: never formed in full between outputs.
         self._x0 = x0
         self._gx0 = float(self._g @ x0)
@@ -218,9 +219,9 @@ class ImplicitSolver:
             got = self._split[c] = (vn, vs, wn, ws)
         return got
 
-    def _weights(self, ids, reference):
+    def _weights(self, ids, reference, damage=None):
         ids = np.asarray(ids, np.int64)
-        dd = self._d[ids] - reference[ids]
+        dd = (self._d if damage is None else damage)[ids] - reference[ids]
         w = np.empty(2 * len(ids))
         w[0::2], w[1::2] = dd * self._kn[ids], dd * self._ks[ids]
         return w
@@ -251,31 +252,41 @@ class ImplicitSolver:
             new = [k for k, c in enumerate(active)
                    if self._d[c] != self._d0[c] and c not in self._base_pos]
             if new:
-                cols = np.ravel([[2 * k, 2 * k + 1] for k in new])
-                m = len(self._base_ids)
-                g0 = np.empty((2 * m + len(cols),) * 2)
-                g0[:2 * m, :2 * m] = self._g0
-                g0[:2 * m, 2 * m:] = self._p[:, cols]
-                g0[2 * m:, :2 * m] = self._p[:, cols].T
-                g0[2 * m:, 2 * m:] = self._ga0[np.ix_(cols, cols)]
-                self._g0 = g0
-                self._hb = np.concatenate([self._hb, self._ha[cols]])
-                self._hx = np.concatenate([self._hx, self._hxa[cols]])
-                for k in new:
-                    c = active[k]
-                    self._base_pos[c] = len(self._base_ids)
-                    self._base_ids.append(c)
-                    vn, vs, wn, ws = self._factors(c)
-                    self._base_w_cols.extend([wn, ws])
+                self._extend_base(active, new)
         self._d_base = self._d.copy()
         self._active = {}
         self._cache_key = None
         self._state_changed()
+        self._factor_base()
+
+    def _extend_base(self, active, new):
+        """Append the active contacts at positions ``new`` to the base, as one batch: G0 gains
+        their rows from the active update's P and G_a0 (``_prepare_active``)."""
+        cols = np.ravel([[2 * k, 2 * k + 1] for k in new])
+        m = len(self._base_ids)
+        g0 = np.empty((2 * m + len(cols),) * 2)
+        g0[:2 * m, :2 * m] = self._g0
+        g0[:2 * m, 2 * m:] = self._p[:, cols]
+        g0[2 * m:, :2 * m] = self._p[:, cols].T
+        g0[2 * m:, 2 * m:] = self._ga0[np.ix_(cols, cols)]
+        self._g0 = g0
+        self._hb = np.concatenate([self._hb, self._ha[cols]])
+        self._hx = np.concatenate([self._hx, self._hxa[cols]])
+        for k in new:
+            c = active[k]
+            self._base_pos[c] = len(self._base_ids)
+            self._base_ids.append(c)
+            vn, vs, wn, ws = self._factors(c)
+            self._base_w_cols.extend([wn, ws])
+        self._batches.append(len(new))
+
+    def _factor_base(self):
+        """The base's capacitance factorisation at the committed damage, and x_b."""
         if not self._base_ids:
             self._base_lu = None
             self._rb, self._gxb = np.empty(0), self._gx0
             return
-        self._base_w = self._weights(self._base_ids, self._d0)
+        self._base_w = self._weights(self._base_ids, self._d0, self._d_base)
         cap = np.eye(len(self._g0)) - self._g0 * self._base_w[None, :]
         lu = sla.lu_factor(cap, check_finite=False)
         anorm = np.abs(cap).sum(0).max()
@@ -287,6 +298,35 @@ class ImplicitSolver:
         # Woodbury on K0: x_b = x0 + K0^-1 U_b W C^-1 U_b^T x0, C = I - G0 W.
         self._rb = self._base_w * sla.lu_solve(lu, self._hx)
         self._gxb = self._gx0 + float(self._hb @ self._rb)
+
+    def checkpoint(self):
+        """What the solver carries between steps, as arrays (docs/results.md, /state): the
+        damage, the committed damage, the base's contacts in the batches they entered and the
+        active contacts in their order. ``restore`` rebuilds the same arithmetic from them."""
+        return dict(damage=self._d.copy(), damage_base=self._d_base.copy(),
+                    base_ids=np.array(self._base_ids, np.int64),
+                    base_batches=np.array(self._batches, np.int64),
+                    active=np.fromiter(self._active, np.int64, len(self._active)))
+
+    def restore(self, state):
+        """Back to a ``checkpoint`` of a solver built for the same specimen (at its initial
+        damage, nothing committed): each batch enters the base as it did, so G0, its
+        factorisation and x_b are those of the run that was checkpointed, bit for bit."""
+        if self._base_ids:
+            raise ValueError("restore needs a solver with nothing committed")
+        ids, start = np.asarray(state["base_ids"], np.int64).tolist(), 0
+        for size in np.asarray(state["base_batches"], np.int64).tolist():
+            batch = ids[start:start + size]
+            start += size
+            self._active = dict.fromkeys(batch)
+            self._prepare_active()
+            self._extend_base(batch, range(size))
+        self._d_base = np.array(state["damage_base"], float)
+        self._d = np.array(state["damage"], float)
+        self._factor_base()
+        self._active = dict.fromkeys(np.asarray(state["active"], np.int64).tolist())
+        self._cache_key = None
+        self._state_changed()
 
     def _state_changed(self):
         """Forget what was solved at the previous damage (the active update, the partial

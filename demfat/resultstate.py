@@ -1,0 +1,80 @@
+"""The /state group of a result (docs/results.md): the fatigue loop's state at its last
+checkpoint (``demfat.loopstate``), written in place at each one, read back to resume, and the
+rewind of a copy of the result to that state.
+
+``/state`` attribute ``rows`` is the number of history rows the state follows; it is set to -1
+while the datasets are rewritten and to its value last, so a state interrupted half-written is
+recognised as such.
+"""
+
+import h5py
+import numpy as np
+
+from demfat.errors import InputError
+
+#: What ``ResultWriter.finish`` writes at the end of a run; a rewound result has none of it.
+FINISHED = ("lattice/final_damage", "lattice/crack_paths", "history/tip_position", "events")
+
+
+def write_state(f, arrays: dict, attrs: dict) -> None:
+    """Write the state into the open file ``f``: datasets of the same kind resized and
+    overwritten (the file does not grow with every checkpoint), each with a checksum."""
+    g = f.require_group("state")
+    g.attrs["rows"] = -1
+    for name, value in arrays.items():
+        value = np.asarray(value)
+        ds = g.get(name)
+        if ds is not None and (ds.dtype != value.dtype or ds.ndim != value.ndim):
+            del g[name]
+            ds = None
+        if ds is None:
+            g.create_dataset(name, data=value, maxshape=(None,) * value.ndim,
+                             chunks=tuple(max(n, 1) for n in value.shape) or None,
+                             fletcher32=True)
+        else:
+            ds.resize(value.shape)
+            ds[...] = value
+    attrs = dict(attrs)
+    rows = attrs.pop("rows")
+    g.attrs.update(attrs)
+    g.attrs["rows"] = rows
+    f.flush()
+
+
+def read_state(path) -> tuple[dict, dict]:
+    """(arrays by name, attributes) of a result's /state; InputError (one line) when it has
+    none or one interrupted while being written."""
+    try:
+        with h5py.File(path, "r") as f:
+            g = f.get("state")
+            if g is None or "rows" not in g.attrs:
+                version = f.attrs.get("format_version")
+                raise InputError(f"{path}: the result holds no loop state (format version "
+                                 f"{version}, written by demfat {f.attrs.get('demfat_version')}"
+                                 "); it cannot be resumed: rerun the case")
+            arrays = {}
+            g.visititems(lambda name, obj: arrays.__setitem__(name, obj[()])
+                         if isinstance(obj, h5py.Dataset) else None)
+            attrs = {k: v.decode() if isinstance(v, bytes) else
+                     v.item() if isinstance(v, np.generic) else v for k, v in g.attrs.items()}
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"{path}: damaged loop state ({exc}); it cannot be resumed") from None
+    if attrs["rows"] < 1:
+        raise InputError(f"{path}: the loop state was being written when the run ended; it "
+                         "cannot be resumed: rerun the case")
+    return arrays, attrs
+
+
+def rewind(f, rows: int, frames: int) -> None:
+    """Cut the open copy ``f`` of a result back to its state: the history to ``rows`` rows,
+    the frames to the first ``frames``, nothing of the run's end; status running."""
+    for ds in f["history"].values():
+        ds.resize(rows, axis=0)
+    for name in FINISHED:
+        if name in f:
+            del f[name]
+    group = f.get("frames")
+    if group is not None:
+        for key in [k for k in group if int(k) >= frames]:
+            del group[key]
+    f.attrs.update(status="running", stop_reason="")
