@@ -319,6 +319,8 @@ class _Loop:
                 params, _rows(h), _tip_rows(h), h["tip_contact"], history.n, stop, DET_MIN,
                 BREAK_TOLERANCE)
             history.n += count
+            if event in (stepping.UNSTABLE, stepping.SINGULAR):  # the last step's damage
+                self.solver.set_damage(t.tips, t.D)
             if event == stepping.UNSTABLE:
                 raise FinalFracture(schemes.unstable_reason(t, self.solver, t.p, t.g))
             if event == stepping.SINGULAR:

@@ -33,6 +33,11 @@ def _name(key):
     return f"[{'.'.join(key[:-1])}] {key[-1]}" if len(key) > 1 else key[0]
 
 
+def _short(value, width=40):
+    text = "(absent)" if value is None else repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
 def first_difference(stored: str, current: str):
     """The first key (case order) whose value differs between two resolved cases, as
     (name, stored value, current value), or None."""
@@ -41,7 +46,7 @@ def first_difference(stored: str, current: str):
         if key in IGNORED:
             continue
         if key not in old or key not in new or old[key] != new[key]:
-            return _name(key), old.get(key, "(absent)"), new.get(key, "(absent)")
+            return _name(key), old.get(key), new.get(key)
     return None
 
 
@@ -73,8 +78,9 @@ def check_resumable(case, path):
     diff = first_difference(result.resolved_toml, case.resolved_toml())
     if diff is not None:
         name, old, new = diff
-        raise InputError(f"{path}: result of another case: {name} = {old!r} in the result, "
-                         f"{new!r} in {case.source}; resume it with the case it was run with")
+        raise InputError(f"{path}: result of another case: {name} = {_short(old)} in the "
+                         f"result, {_short(new)} in {case.source}; resume it with the case it "
+                         "was run with")
     _check_spectrum(path, result, case)
     if attrs.get("solver") != case.solver.kind or attrs["rows"] > len(result.history["N"]):
         raise InputError(f"{path}: damaged loop state (solver {attrs.get('solver')!r}, "

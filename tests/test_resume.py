@@ -1,0 +1,286 @@
+"""`demfat run CASE --resume RESULT.h5`: a run stopped mid-way and resumed writes the history of
+the uninterrupted run bit for bit (both solvers, both schemes, spectra, two tips, frames, a
+state older than the rows, a real SIGINT), and every result that cannot be resumed is refused
+with one line."""
+
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+
+import h5py
+import numpy as np
+import pytest
+import tomli_w
+
+from conftest import CASES
+from test_reliability import cli, refused
+from demfat.case import load_case
+from demfat.simulation import run_case
+
+SMOKE = tomllib.loads((CASES / "smoke.toml").read_text())
+
+
+def smoke(tmp_path, name="case", **sections):
+    """The smoke plate with some keys changed (section -> {key: value})."""
+    case = {k: dict(v) if isinstance(v, dict) else v for k, v in SMOKE.items()}
+    for section, keys in sections.items():
+        case.setdefault(section, {}).update(keys)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(tomli_w.dumps(case))
+    return path
+
+
+def datasets(path, group):
+    """Every dataset under ``group`` of a result, by name."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        if isinstance(f.get(group), h5py.Dataset):
+            out[group] = f[group][()]
+        elif group in f:
+            f[group].visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                                if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def assert_same_run(a, b):
+    """The two results hold the same history, crack paths, final damage and frames, bit for
+    bit (NaN equal to NaN: p and G of the initial row)."""
+    for group in ("history", "lattice/crack_paths", "frames", "events"):
+        x, y = datasets(a, group), datasets(b, group)
+        assert x.keys() == y.keys(), group
+        for name in x:
+            assert x[name].dtype == y[name].dtype and x[name].shape == y[name].shape, name
+            if x[name].dtype.kind == "f":
+                assert np.array_equal(x[name], y[name], equal_nan=True), f"{group}/{name}"
+            else:
+                assert np.array_equal(x[name], y[name]), f"{group}/{name}"
+    assert np.array_equal(datasets(a, "lattice")["final_damage"],
+                          datasets(b, "lattice")["final_damage"])
+
+
+def stop_and_resume(case_path, tmp_path, fraction):
+    """(uninterrupted result, the run stopped after that fraction of its steps then resumed,
+    the step it stopped after)."""
+    case = load_case(case_path)
+    full = run_case(case, tmp_path / "full.h5")
+    assert full.status == "complete"
+    stop_after = int(fraction * full.steps)
+    part = run_case(case, tmp_path / "part.h5", stop_after=stop_after)
+    assert (part.status, part.steps) == ("interrupted", stop_after)
+    with h5py.File(tmp_path / "part.h5", "r") as f:
+        assert f.attrs["status"] == "interrupted"
+        assert f["state"].attrs["rows"] == stop_after + 1 == len(f["history/N"])
+    resumed = run_case(case, resume=tmp_path / "part.h5")
+    assert (resumed.status, resumed.steps) == ("complete", full.steps)
+    return tmp_path / "full.h5", tmp_path / "part.h5", stop_after
+
+
+@pytest.mark.parametrize("sections, fraction", [
+    ({}, 0.5),  # consistent scheme, step by step
+    ({"fatigue": {"scheme": "paper"}}, 0.95),  # compiled steps; the state after a flush
+    ({"solver": {"kind": "explicit"}}, 0.5),  # the warm start of dynamic relaxation
+    ({"output": {"frames": 2}}, 0.6),  # frames before and after the stop
+    ({"loading": {"block": [{"cycles": 10, "max": 1e6, "R": 0.0},  # spectrum blocks
+                            {"cycles": 10, "max": 0.7e6, "R": 0.0}]}}, 0.5),
+], ids=["consistent", "paper", "explicit", "frames", "spectrum"])
+def test_stopped_and_resumed_run_equals_the_uninterrupted_run(tmp_path, sections, fraction):
+    full, resumed, stop = stop_and_resume(smoke(tmp_path, **sections), tmp_path, fraction)
+    assert_same_run(full, resumed)
+    with h5py.File(resumed, "r") as f:
+        assert f.attrs["status"] == "complete" and f.attrs["resumes"] == 1
+    if sections.get("fatigue"):  # stopped after the state written at 4096 rows
+        assert stop > 4096
+
+
+def test_two_tips_on_a_hexagonal_packing(tmp_path):
+    """Two cracks growing toward each other (tips moving in different steps, the base of the
+    implicit solver built over several commits), stopped between two tip moves."""
+    case = tomllib.loads((CASES / "two_cracks_random.toml").read_text())
+    case["packing"] = {"kind": "hex", "diameter": 0.003}
+    path = tmp_path / "two.toml"
+    path.write_text(tomli_w.dumps(case))
+    full, resumed, _ = stop_and_resume(path, tmp_path, 0.6)
+    assert_same_run(full, resumed)
+
+
+def test_state_older_than_the_rows(tmp_path):
+    """An interrupt that lands mid-step (a second Ctrl-C, here raised from the progress
+    report) keeps the rows computed and the state of the last block of rows (4096); the
+    resumed run drops the rows after that state and computes them again."""
+    case = load_case(smoke(tmp_path, fatigue={"scheme": "paper"}))
+    run_case(case, tmp_path / "full.h5")
+
+    def hard_stop(steps, n_cycles, a_rel):
+        if steps >= 4300:
+            raise KeyboardInterrupt
+
+    part = run_case(case, tmp_path / "part.h5", on_progress=hard_stop)
+    assert part.status == "interrupted" and part.steps >= 4300
+    with h5py.File(tmp_path / "part.h5", "r") as f:
+        assert f["state"].attrs["rows"] == 4097 < len(f["history/N"])
+    assert run_case(case, resume=tmp_path / "part.h5").status == "complete"
+    assert_same_run(tmp_path / "full.h5", tmp_path / "part.h5")
+
+
+def test_sigint_then_resume(tmp_path):
+    """A real SIGINT to `demfat run` mid-loop: exit 130, status interrupted; `--resume`
+    completes it with the uninterrupted run's history."""
+    case = smoke(tmp_path, fatigue={"scheme": "paper", "step_control": "fixed",
+                                    "dD_max": 2e-4})
+    run_case(load_case(case), tmp_path / "full.h5")
+    out = tmp_path / "part.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", case, "-o", out, "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not any(h5py.is_hdf5(p) for p in tmp_path.glob("part.h5.*.partial")
+                      if p.stat().st_size):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.01)
+        time.sleep(0.2)  # into the loop (about 1 s on an idle machine)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    with h5py.File(out, "r") as f:
+        status = f.attrs["status"]
+    if status == "complete":
+        pytest.skip("the run ended before the signal reached it")
+    assert proc.returncode == 130 and status == "interrupted"
+    assert run_case(load_case(case), resume=out).status == "complete"
+    assert_same_run(tmp_path / "full.h5", out)
+
+
+@pytest.fixture(scope="module")
+def stopped(tmp_path_factory):
+    """A smoke result stopped after 5 steps, and the complete one."""
+    tmp = tmp_path_factory.mktemp("stopped")
+    case = smoke(tmp)
+    run_case(load_case(case), tmp / "done.h5")
+    run_case(load_case(case), tmp / "part.h5", stop_after=5)
+    return case, tmp
+
+
+def test_resume_to_another_file(stopped, tmp_path):
+    """-o: the continued run goes there; the interrupted result stays as it was."""
+    case, tmp = stopped
+    before = (tmp / "part.h5").read_bytes()
+    status, lines = cli("run", case, "--resume", tmp / "part.h5", "-o", tmp_path / "out.h5",
+                        "-q")
+    assert status == 0, lines
+    assert (tmp / "part.h5").read_bytes() == before
+    assert_same_run(tmp / "done.h5", tmp_path / "out.h5")
+    assert not list(tmp_path.glob("*.partial")) and not list(tmp_path.glob("*.lock"))
+
+
+def _changed(path, tmp_path, edit):
+    out = tmp_path / path.name
+    shutil.copyfile(path, out)
+    edit(out)
+    return out
+
+
+def _no_state(path):
+    with h5py.File(path, "r+") as f:
+        del f["state"]
+        f.attrs["format_version"] = 2
+
+
+def _half_state(path):
+    with h5py.File(path, "r+") as f:
+        f["state"].attrs["rows"] = -1
+
+
+def _failed(path):
+    with h5py.File(path, "r+") as f:
+        f.attrs["status"] = "failed"
+
+
+def _rows_missing(path):
+    with h5py.File(path, "r+") as f:
+        for ds in f["history"].values():
+            ds.resize(3, axis=0)
+
+
+def _truncated(path):
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (None, r"the run is complete \(a/b reached a_rel_max = 0.8\); there is nothing to resume"),
+    (_no_state, r"holds no loop state \(format version 2.*cannot be resumed"),
+    (_half_state, r"loop state was being written when the run ended"),
+    (_failed, r"the run failed"),
+    (_rows_missing, r"damaged loop state \(solver 'implicit', 6 rows of 3\)"),
+    (_truncated, r"damaged result|not an HDF5 file"),
+], ids=["complete", "no-state", "half-written-state", "failed", "rows-missing", "damaged"])
+def test_refused_results(stopped, tmp_path, edit, needle):
+    """One line, exit 2, the result unchanged."""
+    case, tmp = stopped
+    path = tmp / "done.h5" if edit is None else _changed(tmp / "part.h5", tmp_path, edit)
+    before = path.read_bytes()
+    line = refused("run", case, "--resume", path)
+    assert re.search(rf"{path.name}: .*{needle}", line), line
+    assert path.read_bytes() == before
+
+
+def test_refused_foreign_files(stopped, tmp_path):
+    case, tmp = stopped
+    notes = tmp_path / "notes.h5"
+    notes.write_text("not a result")
+    assert "notes.h5: not an HDF5 file" in refused("run", case, "--resume", notes)
+    assert "none.h5: no such result file" in refused("run", case, "--resume",
+                                                     tmp_path / "none.h5")
+
+
+@pytest.mark.parametrize("sections, needle", [
+    ({"fatigue": {"a_rel_max": 0.7}}, r"\[fatigue\] a_rel_max = 0.8 in the result, 0.7 in"),
+    ({"packing": {"diameter": 0.004}}, r"\[packing\] diameter = 0.002 in the result, 0.004"),
+    ({"solver": {"kind": "explicit"}}, r"\[solver\] kind = 'implicit' in the result"),
+    ({"loading": {"block": [{"cycles": 10, "max": 1e6, "R": 0.0}]}},
+     r"\[loading\] block = \(absent\) in the result, \[\{'cycles': 10, "),
+], ids=["a_rel_max", "diameter", "solver", "spectrum"])
+def test_refused_another_case(stopped, tmp_path, sections, needle):
+    """The first key where the case differs from the result's, named; nothing written."""
+    _, tmp = stopped
+    before = (tmp / "part.h5").read_bytes()
+    other = smoke(tmp_path, "other", **sections)
+    line = refused("run", other, "--resume", tmp / "part.h5")
+    assert "part.h5: result of another case: " in line and re.search(needle, line), line
+    assert (tmp / "part.h5").read_bytes() == before
+    assert not list(tmp.glob("*.partial"))
+
+
+def test_implicit_solver_restored_bit_for_bit(tmp_path):
+    """The implicit solver's base rebuilt from a checkpoint, batch by batch, has the same G0,
+    x_b and active update, bit for bit, as the solver that committed them; committing the same
+    contacts one by one gives another G0 (the batches are part of the arithmetic)."""
+    from demfat.simulation import build_specimen
+    from demfat.solvers.implicit import ImplicitSolver
+
+    sp = build_specimen(load_case(smoke(tmp_path)))
+    ids = np.random.default_rng(1).choice(sp.packing.n_contacts, 12, replace=False)
+    solver = ImplicitSolver.for_specimen(sp)
+    for batch, d in ((ids[:5], 0.5), (ids[5:9], 0.3), (ids[9:], 1.0)):
+        solver.set_damage(batch, d)
+        solver.commit()
+    solver.set_damage(ids[[2, 10]], 0.2)  # an active update on the base, in this order
+    solver.set_damage(sp.tips, 0.1)
+    restored = ImplicitSolver.for_specimen(sp)
+    restored.restore(solver.checkpoint())
+    for name in ("_g0", "_hb", "_hx", "_rb", "_base_w", "_d", "_d_base"):
+        assert np.array_equal(getattr(solver, name), getattr(restored, name)), name
+    query = np.concatenate([ids[[2, 10]], sp.tips])
+    assert restored.delta_bar() == solver.delta_bar()
+    for x, y in zip(solver.contact_displacements(query), restored.contact_displacements(query)):
+        assert np.array_equal(x, y)
+    one_by_one = ImplicitSolver.for_specimen(sp)
+    for c in ids:
+        one_by_one.set_damage([c], 0.5)
+        one_by_one.commit()
+    assert not np.array_equal(one_by_one._g0, solver._g0)
