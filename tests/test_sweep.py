@@ -1,6 +1,7 @@
 """Sweeps: expansion of the sweep file, bad input, runs on an embedded and on an external
 dask cluster, reruns that skip what is done, a worker killed mid-sweep."""
 
+import contextlib
 import csv
 import json
 import os
@@ -194,6 +195,60 @@ def _stop(proc):
     proc.wait(timeout=30)
 
 
+@contextlib.contextmanager
+def _cluster(tmp_path, workers=2, before_workers=None):
+    """A dask scheduler and ``workers`` one-thread workers, each a process of its own on
+    127.0.0.1 (free ports), as the README starts them by hand; yields (address, processes);
+    every process is killed at the end. ``before_workers(address)`` runs once the scheduler
+    listens and no worker has joined yet."""
+    dask = os.path.join(os.path.dirname(sys.executable), "dask")
+    info = tmp_path / "scheduler.json"
+    procs = [_start([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                     "--scheduler-file", str(info)], tmp_path / "scheduler.log")]
+    try:
+        _wait_for(info.exists, 60, "the scheduler")
+        address = json.loads(info.read_text())["address"]
+        if before_workers is not None:
+            before_workers(address)
+        logs = [tmp_path / f"worker{k}.log" for k in range(workers)]
+        procs += [_start([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
+                          "--no-dashboard"], log) for log in logs]
+        _wait_for(lambda: all("Registered to" in log.read_text() for log in logs), 60,
+                  f"{workers} workers")
+        yield address, procs
+    finally:
+        for proc in procs:
+            _stop(proc)
+
+
+def _same_n_columns(out, ref, columns):
+    rows, ref_rows = _table(out), _table(ref)
+    for column in columns:
+        assert [r[column] for r in rows] == [r[column] for r in ref_rows], column
+    return rows
+
+
+def test_external_cluster(embedded, tmp_path):
+    """The embedded fixture's sweep (2 complete, 2 failed runs) sent to a scheduler and two
+    workers started as separate processes: the same table, N columns bit for bit; the rerun
+    skips all four."""
+    sweep, embedded_out, _ = embedded
+    with _cluster(tmp_path) as (address, _):
+        out = tmp_path / "external"
+        proc = run_cli("sweep", sweep, "-o", out, "--scheduler", address, "--quiet",
+                       timeout=120)
+        assert proc.returncode == 1 and "4 runs: 4 run, 0 skipped" in proc.stdout, \
+            proc.stdout + proc.stderr
+        rows = _same_n_columns(out, embedded_out, ("N_at_0.5", "N_at_0.7", "final_N",
+                                                   "status"))
+        for row in rows[::2]:  # the failed runs end before their first row: no file
+            assert open_result(out / row["file"]).attrs["status"] == row["status"]
+        rerun = run_cli("sweep", sweep, "-o", out, "--scheduler", address, "--quiet",
+                        timeout=120)
+        assert "0 run, 4 skipped" in rerun.stdout, rerun.stdout + rerun.stderr
+    assert not list((out / "runs").glob("*.partial"))
+
+
 @pytest.mark.slow
 def test_external_cluster_and_killed_worker(tmp_path):
     """A scheduler and two workers started as separate processes on 127.0.0.1: the table's N
@@ -209,34 +264,28 @@ def test_external_cluster_and_killed_worker(tmp_path):
     n_runs = 12
     embedded = run_cli("sweep", sweep, "-o", tmp_path / "embedded", "--quiet")
     assert embedded.returncode == 1 and f"{n_runs} runs: {n_runs} run" in embedded.stdout
-    dask = os.path.join(os.path.dirname(sys.executable), "dask")
-    info = tmp_path / "scheduler.json"
-    procs = [_start([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                     "--scheduler-file", str(info)], tmp_path / "scheduler.log")]
-    try:
-        _wait_for(info.exists, 60, "the scheduler")
-        address = json.loads(info.read_text())["address"]
+
+    def refused_without_workers(address):
         one_line_error(run_cli("sweep", sweep, "-o", tmp_path / "none", "--scheduler", address),
                        "no worker has joined this scheduler")
         assert not (tmp_path / "none").exists()
-        logs = [tmp_path / f"worker{k}.log" for k in range(2)]
-        procs += [_start([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
-                          "--no-dashboard"], log) for log in logs]
-        _wait_for(lambda: all("Registered to" in log.read_text() for log in logs), 60,
-                  "two workers")
+
+    with _cluster(tmp_path, before_workers=refused_without_workers) as (address, procs):
         out = tmp_path / "external"
         runs = out / "runs"
         sweep_proc = subprocess.Popen([sys.executable, "-m", "demfat", "sweep", sweep, "-o", out,
                                        "--scheduler", address, "--quiet"],
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        _wait_for(lambda: runs.exists() and len(list(runs.glob("*.h5"))) >= 2
-                  and list(runs.glob("*.partial")), 120, "a run under way")
-        _stop(procs[1])  # one worker and its nanny, mid-sweep
-        stdout, stderr = sweep_proc.communicate(timeout=600)
+        try:
+            _wait_for(lambda: runs.exists() and len(list(runs.glob("*.h5"))) >= 2
+                      and list(runs.glob("*.partial")), 120, "a run under way")
+            _stop(procs[1])  # one worker and its nanny, mid-sweep
+            stdout, stderr = sweep_proc.communicate(timeout=600)
+        finally:
+            sweep_proc.kill()
         assert sweep_proc.returncode == 1 and f"{n_runs} run, 0 skipped" in stdout, stderr
-        rows, ref = _table(out), _table(tmp_path / "embedded")
-        for column in ("N_at_0.5", "N_at_0.8", "final_N", "status"):
-            assert [r[column] for r in rows] == [r[column] for r in ref], column
+        ref = tmp_path / "embedded"
+        rows = _same_n_columns(out, ref, ("N_at_0.5", "N_at_0.8", "final_N", "status"))
         assert [r["status"] for r in rows] == ["complete", "failed"] * 6
         assert not list(runs.glob("*.partial"))
         for row in rows:
@@ -249,7 +298,4 @@ def test_external_cluster_and_killed_worker(tmp_path):
         retry = run_cli("sweep", sweep, "-o", out, "--scheduler", address, "--quiet",
                         "--retry-failed")
         assert "6 run, 6 skipped, 6 not complete" in retry.stdout, retry.stdout + retry.stderr
-        assert [r["N_at_0.5"] for r in _table(out)] == [r["N_at_0.5"] for r in ref]
-    finally:
-        for proc in procs:
-            _stop(proc)
+        assert [r["N_at_0.5"] for r in _table(out)] == [r["N_at_0.5"] for r in _table(ref)]
