@@ -7,10 +7,15 @@ The sweep varies one key of a case over --runs values (default: [paris] C of pla
 - ``one worker``: `demfat sweep --workers 1` (the runs one after another in one worker);
 - ``sweep``: `demfat sweep` (the default: one worker process per core).
 
-It prints the medians and the ratios sweep / sequential and sweep / one worker, and checks
-that the three give the same N of every run bit for bit. Numba caches are warmed first.
+It prints the medians and the ratios sweep / sequential and sweep / one worker, checks that
+the three give the same N of every run bit for bit, and times the same sweep command once more
+(every run skipped). Numba caches are warmed first. ``--seeds`` varies ``packing.seed`` over
+1 .. --runs instead (a seed ensemble; give a random-packing case), ``--modes`` picks what is
+timed.
 
     python benchmarks/sweep.py [--case plate_d1] [--key paris.C] [--runs 16] [--repeat 3]
+        [--seeds] [--modes sequential "one worker" sweep]
+    python benchmarks/sweep.py --case plate_random_d1 --seeds --modes sequential sweep
 """
 
 import argparse
@@ -45,13 +50,17 @@ def main():
     parser.add_argument("--key", default="paris.C")
     parser.add_argument("--runs", type=int, default=16)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--seeds", action="store_true")
+    parser.add_argument("--modes", nargs="+", default=["sequential", "one worker", "sweep"],
+                        choices=["sequential", "one worker", "sweep"])
     args = parser.parse_args()
+    vary = (f"packing.seed = {{ first = 1, last = {args.runs} }}" if args.seeds else
+            f"{args.key} = {{start = 1e-12, stop = {1e-12 * 1.01 ** (args.runs - 1)!r}, "
+            f"num = {args.runs}}}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         sweep = tmp / "sweep.toml"
-        sweep.write_text(f'base = "{ROOT / "cases" / args.case}.toml"\n[vary]\n{args.key} = '
-                         f'{{start = 1e-12, stop = {1e-12 * 1.01 ** (args.runs - 1)!r}, '
-                         f'num = {args.runs}}}\n')
+        sweep.write_text(f'base = "{ROOT / "cases" / args.case}.toml"\n[vary]\n{vary}\n')
         plan = load_sweep(sweep, tmp / "plan")
         cases = []
         for run in plan.runs:
@@ -59,29 +68,37 @@ def main():
             path.write_text(run.text)
             cases.append(path)
         timed(["run", cases[0], "-o", tmp / "warm.h5", "--force", "--quiet"])
-        times = {"sequential": [], "one worker": [], "sweep": []}
+        times = {mode: [] for mode in args.modes}
         lives = {}
         for k in range(args.repeat):
-            start = time.perf_counter()
-            for i, case in enumerate(cases):
-                timed(["run", case, "-o", tmp / f"seq{i}.h5", "--force", "--quiet"])
-            times["sequential"].append(time.perf_counter() - start)
-            lives["sequential"] = [open_result(tmp / f"seq{i}.h5").history["N"][-1]
-                                   for i in range(len(cases))]
+            if "sequential" in times:
+                start = time.perf_counter()
+                for i, case in enumerate(cases):
+                    timed(["run", case, "-o", tmp / f"seq{i}.h5", "--force", "--quiet"])
+                times["sequential"].append(time.perf_counter() - start)
+                lives["sequential"] = [open_result(tmp / f"seq{i}.h5").history["N"][-1]
+                                       for i in range(len(cases))]
             for label, extra in (("one worker", ["--workers", "1"]), ("sweep", [])):
+                if label not in times:
+                    continue
                 out = tmp / f"{label.replace(' ', '_')}{k}"
                 times[label].append(timed(["sweep", sweep, "-o", out, "--quiet", *extra]))
                 lives[label] = [open_result(out / "runs" / r.path.name).history["N"][-1]
                                 for r in plan.runs]
             print(f"repeat {k}: " + ", ".join(f"{n} {t[-1]:.2f} s" for n, t in times.items()),
                   flush=True)
-        same = all(np.array_equal(lives["sequential"], v) for v in lives.values())
+        first = next(iter(lives.values()))
+        same = all(np.array_equal(first, v) for v in lives.values())
         med = {n: statistics.median(t) for n, t in times.items()}
-        print(f"{len(cases)} runs of {args.case} over {args.key}, medians of {args.repeat}: "
-              + ", ".join(f"{n} {t:.2f} s" for n, t in med.items()))
-        print(f"sweep / sequential = {med['sweep'] / med['sequential']:.3f}, "
-              f"sweep / one worker = {med['sweep'] / med['one worker']:.3f}; "
-              f"final N identical in all three: {same}")
+        print(f"{len(cases)} runs of {args.case} over {vary.split(' =')[0]}, medians of "
+              f"{args.repeat}: " + ", ".join(f"{n} {t:.2f} s" for n, t in med.items()))
+        ratios = [f"{n} / {b} = {med[n] / med[b]:.3f}" for n, b in
+                  (("sweep", "sequential"), ("sweep", "one worker")) if n in med and b in med]
+        print("; ".join(ratios) + f"; final N identical in all: {same}")
+        if "sweep" in times:
+            done = tmp / f"sweep{args.repeat - 1}"
+            print(f"rerun of the completed sweep (all skipped): "
+                  f"{timed(['sweep', sweep, '-o', done, '--quiet'], ok=(0, 1)):.2f} s")
 
 
 if __name__ == "__main__":
