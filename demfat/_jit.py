@@ -2,8 +2,13 @@
 
 import numba
 
-#: cache=True keeps compiled kernels between runs; nogil lets a caller thread them.
-JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+#: cache=True keeps compiled kernels between runs; nogil lets a caller thread them; no
+#: kernel is passed as a first-class function, so none needs numba's C-callable wrapper.
+JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy", no_cfunc_wrapper=True)
+#: For a kernel that other kernels call: typed into each caller instead of compiled, optimised
+#: and machine-coded on its own and then once more inside every caller (a first run compiles
+#: a compiled callee's code once per level of calls). Called from Python it compiles as usual.
+INLINE = dict(JIT, inline="always")
 
 njit = numba.njit
 

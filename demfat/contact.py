@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from demfat._jit import JIT, njit
+from demfat._jit import INLINE, JIT, njit
 
 #: Viscous damping ratio of the paper's dashpots: c = 0.141 sqrt(k_n m) (Sec. 2.1).
 DAMPING_RATIO = 0.141
@@ -89,6 +89,13 @@ def contact_forces(dn, ds, kn, ks, damage):
     return s * kn * dn, s * ks * ds
 
 
+@njit(**INLINE)
+def _resultant_one(fn, fs, dn, ds):
+    """Eq. 3-5 for one contact: (F, theta, delta); see ``resultant``."""
+    theta = math.atan2(fn, fs)
+    return math.sqrt(fn * fn + fs * fs), theta, dn * math.sin(theta) + ds * math.cos(theta)
+
+
 @njit(**JIT)
 def resultant(fn, fs, dn, ds):
     """Eq. 3-5: resultant force F (N), its angle theta to the tangent (rad) and the projected
@@ -101,9 +108,7 @@ def resultant(fn, fs, dn, ds):
     theta = np.empty(m)
     delta = np.empty(m)
     for k in range(m):
-        force[k] = math.sqrt(fn[k] * fn[k] + fs[k] * fs[k])
-        theta[k] = math.atan2(fn[k], fs[k])
-        delta[k] = dn[k] * math.sin(theta[k]) + ds[k] * math.cos(theta[k])
+        force[k], theta[k], delta[k] = _resultant_one(fn[k], fs[k], dn[k], ds[k])
     return force, theta, delta
 
 
@@ -119,10 +124,18 @@ def resultant_stiffness(kn0, ks0, theta):
 def tip_state(dn, ds, kn0, ks0, damage):
     """Resultant force F (N), projected displacement delta (m) and k_0 (N/m) of tip contacts.
 
-    Chains Eq. 1-2, 3-5 and 7. theta is taken from the intact force components
-    (k_n0 delta_n, k_s0 delta_s): the same angle as Eq. 4 for D < 1, where (1 - D) cancels, and
-    still defined for a broken contact (D = 1, F = 0), whose delta is then its opening.
+    Chains Eq. 1-2, 3-5 and 7 contact by contact (contiguous arrays: one compiled layout).
+    theta is taken from the intact force components (k_n0 delta_n, k_s0 delta_s): the same
+    angle as Eq. 4 for D < 1, where (1 - D) cancels, and still defined for a broken contact
+    (D = 1, F = 0), whose delta is then its opening.
     """
-    fn0, fs0 = contact_forces(dn, ds, kn0, ks0, 0.0)
-    force0, theta, delta = resultant(fn0, fs0, dn, ds)
-    return (1.0 - damage) * force0, delta, resultant_stiffness(kn0, ks0, theta)
+    m = len(dn)
+    force = np.empty(m)
+    delta = np.empty(m)
+    k0 = np.empty(m)
+    for k in range(m):
+        fn0, fs0 = contact_forces(dn[k], ds[k], kn0[k], ks0[k], 0.0)
+        force0, theta, delta[k] = _resultant_one(fn0, fs0, dn[k], ds[k])
+        force[k] = (1.0 - damage[k]) * force0
+        k0[k] = resultant_stiffness(kn0[k], ks0[k], theta)
+    return force, delta, k0

@@ -9,7 +9,7 @@ work on arrays of tips so one call serves every crack tip of a specimen.
 
 import numpy as np
 
-from demfat._jit import JIT, njit
+from demfat._jit import INLINE, JIT, njit
 
 
 @njit(**JIT)
@@ -24,14 +24,14 @@ def damage_from_crack(ratio, p):
     return 1.0 - (1.0 - ratio) / (1.0 + p * ratio)
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def damage_per_crack(a_c, p, length):
     """Eq. 14: dD/da_c = (1 + p) / (l_c (1 + p a_c/l_c)^2), in 1/m."""
     x = 1.0 + p * a_c / length
     return (1.0 + p) / (length * x * x)
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def paris_rate(g, modulus, c, m, k_ref):
     """Eq. 16 with a reference intensity: da/dN = C (sqrt(G E) / K_ref)^M, m/cycle.
 
@@ -40,19 +40,19 @@ def paris_rate(g, modulus, c, m, k_ref):
     return c * (g * modulus / (k_ref * k_ref)) ** (0.5 * m)
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def force_release(k0, delta_prev, force_prev, delta, force):
     """Sec. 3.2 (a): p = -k_0 (delta_i - delta_{i-1}) / (F_i - F_{i-1})."""
     return -k0 * (delta - delta_prev) / (force - force_prev)
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def released_energy(delta_prev, force_prev, delta, force):
     """Sec. 3.2 (b): U_c = |delta_{i-1} F_i - delta_i F_{i-1}| / 2, the triangle (0,0), i-1, i; J."""
     return 0.5 * abs(delta_prev * force - delta * force_prev)
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def paper_rates(delta_prev, force_prev, delta, force, k0, da_c, a_c, stale, p_last, g_last,
                 thickness, length, modulus, c, m, k_ref):
     """Sec. 3.2 steps (a)-(e) for every tip, as rates per cycle.
@@ -80,7 +80,7 @@ def paper_rates(delta_prev, force_prev, delta, force, k0, da_c, a_c, stale, p_la
     return p, g, rate_a, rate_d
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def paper_step(delta_prev, force_prev, delta, force, k0, da_c, a_c, damage, stale, p_last,
                g_last, thickness, length, modulus, c, m, k_ref, dd_max, dn_limit, rtol):
     """One step of Sec. 3.2 (a)-(f) for every tip.
@@ -97,14 +97,21 @@ def paper_step(delta_prev, force_prev, delta, force, k0, da_c, a_c, damage, stal
                                        c, m, k_ref)
     n = len(delta)
     dn = dn_limit
+    opening = True
     for i in range(n):
         if not (rate_d[i] > 0.0 and rate_d[i] < np.inf):
-            return np.nan, p, g, damage.copy(), np.zeros(n)
+            opening = False
+            break
         dn = min(dn, dd_max / rate_d[i], (1.0 - damage[i]) / rate_d[i])
         if rtol > 0.0 and p[i] > 0.0:
             dx = rtol * (1.0 + p[i] * a_c[i] / length[i]) / p[i]
             dn = min(dn, length[i] * dx / rate_a[i])
-    return dn, p, g, damage + rate_d * dn, rate_a * dn
+    d_new = np.empty(n)
+    da_c = np.empty(n)
+    for i in range(n):  # element by element: no array expressions to compile
+        d_new[i] = damage[i] + rate_d[i] * dn if opening else damage[i]
+        da_c[i] = rate_a[i] * dn if opening else 0.0
+    return dn if opening else np.nan, p, g, d_new, da_c
 
 
 @njit(**JIT)
@@ -174,5 +181,6 @@ def consistent_increment(a_c, damage, p, g, length, modulus, c, m, k_ref, dd_max
 
 def first_extension(damage1, p, length):
     """Sec. 3.2 initialisation: a_c1 = l_c D_1 / (1 + p (1 - D_1)) from Eq. 12, m."""
-    return length * crack_from_damage(np.asarray(damage1, float), np.asarray(p, float))
+    # Eq. 12 in numpy (the kernel's Python function): no compiled kernel for a one-off.
+    return length * crack_from_damage.py_func(np.asarray(damage1, float), np.asarray(p, float))
 

@@ -2,13 +2,13 @@
 
 import numpy as np
 
-from demfat._jit import JIT, njit
+from demfat._jit import INLINE, JIT, njit
 
 #: det(K)/det(K_b) below which an active update is taken as singular.
 DET_MIN = 1e-12
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def capacitance_solve(g, w, y):
     """Solve (I - G diag(w)) z = y by Gaussian elimination with partial pivoting.
 
@@ -22,7 +22,9 @@ def capacitance_solve(g, w, y):
         for j in range(n):
             a[i, j] = -g[i, j] * w[j]
         a[i, i] += 1.0
-    z = y.copy()
+    z = np.empty(n)
+    for i in range(n):
+        z[i] = y[i]
     det = 1.0
     for k in range(n):
         piv = k
@@ -80,8 +82,10 @@ def elimination_tree(indptr, indices):
     its Cholesky factor has i on the tree path from j to the root, so that path holds the
     nonzeros of L^-1 e_j and everything x_j of L^-T y depends on."""
     n = len(indptr) - 1
-    parent = np.full(n, -1, np.int64)
-    ancestor = np.full(n, -1, np.int64)
+    parent = np.empty(n, np.int64)
+    ancestor = np.empty(n, np.int64)
+    for k in range(n):
+        parent[k] = ancestor[k] = -1
     for k in range(n):
         for q in range(indptr[k], indptr[k + 1]):
             i = indices[q]
@@ -109,7 +113,37 @@ def reach(parent, start, mark, found):
             found[count] = j
             count += 1
             j = parent[j]
-    return np.sort(found[:count])  # a topological order: parents have larger indices
+    _heap_sort(found, count)  # a topological order: parents have larger indices
+    order = np.empty(count, found.dtype)
+    for t in range(count):
+        order[t] = found[t]
+    return order
+
+
+@njit(**INLINE)
+def _sift_down(a, root, end):
+    """Restore the max-heap a[root:end] below ``root``."""
+    value = a[root]
+    while 2 * root + 1 < end:
+        child = 2 * root + 1
+        if child + 1 < end and a[child + 1] > a[child]:
+            child += 1
+        if a[child] <= value:
+            break
+        a[root] = a[child]
+        root = child
+    a[root] = value
+
+
+@njit(**INLINE)
+def _heap_sort(a, count):
+    """Sort a[:count] in place, ascending (heapsort, Williams 1964): a few loops where
+    np.sort compiles numba's generic quicksort."""
+    for root in range(count // 2 - 1, -1, -1):
+        _sift_down(a, root, count)
+    for end in range(count - 1, 0, -1):
+        a[0], a[end] = a[end], a[0]
+        _sift_down(a, 0, end)
 
 
 @njit(**JIT)
@@ -150,7 +184,7 @@ def sparse_triangular_solve(indptr, indices, data, diag, unit, parent, rhs_index
     return order, values
 
 
-@njit(**dict(JIT, inline="always"))
+@njit(**INLINE)
 def _back_substitute(indptr, indices, data, y, j):
     """x_j = y_j - sum_{i > j} L_ij x_i (row j of L^T x = y, column j of L), in place."""
     s = y[j]
@@ -185,7 +219,7 @@ def sparse_dots(offsets, indices, values, dense):
     """Dot products of the sparse vectors k (entries offsets[k]:offsets[k+1] of indices,
     values) with one dense vector."""
     m = len(offsets) - 1
-    out = np.zeros(m)
+    out = np.empty(m)
     for k in range(m):
         s = 0.0
         for q in range(offsets[k], offsets[k + 1]):
@@ -257,7 +291,8 @@ def unit_lower_from_supernodes(first, row_start, value_start, rows, values):
     at or before its own, after it has been read. Returns CSC indptr (int64) and indices
     (int32) of L, D = diag(C)^2 and the count of entries (L's data is values[:count])."""
     n = first[len(first) - 1]
-    counts = np.zeros(n + 1, np.int64)
+    indptr = np.empty(n + 1, np.int64)
+    indptr[0] = 0
     for k in range(len(first) - 1):
         height = row_start[k + 1] - row_start[k]
         for c in range(first[k + 1] - first[k]):
@@ -266,8 +301,8 @@ def unit_lower_from_supernodes(first, row_start, value_start, rows, values):
             for r in range(c + 1, height):
                 if values[base + r] != 0.0:
                     kept += 1
-            counts[first[k] + c + 1] = kept
-    indptr = np.cumsum(counts)
+            j = first[k] + c
+            indptr[j + 1] = indptr[j] + kept
     indices = np.empty(indptr[n], np.int32)
     d2 = np.empty(n)
     for k in range(len(first) - 1):

@@ -16,7 +16,7 @@ depend on the lattice size.
 
 import numpy as np
 
-from demfat._jit import JIT, njit
+from demfat._jit import INLINE, JIT, njit
 from demfat.contact import tip_state
 from demfat.damage import paper_step
 from demfat.linalg import active_update
@@ -25,21 +25,21 @@ from demfat.linalg import active_update
 CONTINUE, TIP_BREAKS, A_REL_MAX, N_MAX, MAX_STEPS, UNSTABLE, SINGULAR = range(7)
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def mark_ends(d_new, break_tol):
     """Tips whose damage comes within ``break_tol`` of 1 are broken: D = 1 exactly. Returns
     the mask and whether any."""
-    ends = np.zeros(len(d_new), np.bool_)
+    ends = np.empty(len(d_new), np.bool_)
     any_end = False
     for t in range(len(d_new)):
-        if 1.0 - d_new[t] <= break_tol:
+        ends[t] = 1.0 - d_new[t] <= break_tol
+        if ends[t]:
             d_new[t] = 1.0
-            ends[t] = True
             any_end = True
     return ends, any_end
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def advance(state, counters, length, d_new, da_c, p, g, dn, force, delta, k0, ends):
     """Sec. 3.2 (f)-(g) in place: the new (delta, F, k0) of the solve after the step becomes
     the current state, a_c += da_c (a_c = l_c on a broken contact), D = d_new, and the step's
@@ -83,7 +83,7 @@ def write_row(state, counters, base, tips, dn, dbar, dbar0, ref_length, rows, ti
     return a_rel
 
 
-@njit(**JIT)
+@njit(**INLINE)
 def limit(counters, a_rel, a_rel_max, n_max, max_steps):
     """The stop limit reached after a step (a/ref, N, step count), or CONTINUE."""
     if a_rel >= a_rel_max:
@@ -109,22 +109,32 @@ def paper_steps(state, counters, tips, length, base, ga, ya, gza, gxb, d_base, k
     (w, modulus, c, m, k_ref, dd_max, n_max, rtol, ref_length, dbar0, a_rel_max,
      max_steps) = (params[0], params[1], params[2], params[3], params[4], params[5],
                    params[6], params[7], params[8], params[9], params[10], params[11])
-    ids = np.arange(len(tips))
+    k = len(tips)
+    ids = np.empty(k, np.int64)
+    stale = np.empty(k, np.bool_)
+    dn_tip = np.empty(k)  # (delta_n, delta_s) of the tips, contiguous for ``tip_state``
+    ds_tip = np.empty(k)
+    for t in range(k):
+        ids[t] = t
     i = row0
     while i < row_end:
-        stale = state[8] != 0.0
+        for t in range(k):  # element by element: no array expressions or slice assignment
+            stale[t] = state[8, t] != 0.0
         dn, p, g, d_new, da_c = paper_step(state[0], state[1], state[2], state[3], state[4],
                                            state[5], state[6], state[7], stale, state[9],
                                            state[10], w, length, modulus, c, m, k_ref, dd_max,
                                            n_max - counters[0], rtol)
         if not dn >= 0.0:
-            state[9, :], state[10, :] = p, g
+            for t in range(k):
+                state[9, t], state[10, t] = p[t], g[t]
             return UNSTABLE, i - row0
         ends, any_end = mark_ends(d_new, break_tol)
         wz, z, det = active_update(ga, ya, ids, d_new, d_base, kn, ks)
         if not det > det_min:
             return SINGULAR, i - row0
-        force, delta, k0 = tip_state(z[0::2], z[1::2], kn, ks, d_new)
+        for t in range(k):
+            dn_tip[t], ds_tip[t] = z[2 * t], z[2 * t + 1]
+        force, delta, k0 = tip_state(dn_tip, ds_tip, kn, ks, d_new)
         advance(state, counters, length, d_new, da_c, p, g, dn, force, delta, k0, ends)
         dbar = gxb
         for j in range(len(gza)):

@@ -121,8 +121,9 @@ class TipState:
         tips' damage ``damage`` (default: the current D)."""
         t = self.tips
         dn, ds = solver.contact_displacements(t)
-        return tip_state(dn, ds, self.sp.kn[t], self.sp.ks[t],
-                         self.D if damage is None else damage)
+        damage = self.D if damage is None else damage
+        c = np.ascontiguousarray  # one array layout: tip_state compiled once
+        return tip_state(c(dn), c(ds), self.sp.kn[t], self.sp.ks[t], c(damage, float))
 
     def close(self, ends):
         """Record the contacts of tips ``ends`` (boolean), which reached D = 1."""

@@ -219,3 +219,25 @@ def test_nested_dissection_order_changes_nothing_but_the_factor(plate_factory, m
     want = plain.displacement()
     np.testing.assert_allclose(dissected.displacement(), want, rtol=0,
                                atol=1e-12 * np.abs(want).max())
+
+
+def test_reach_is_the_sorted_union_of_tree_paths():
+    """reach: the nodes on the elimination-tree paths from the starts up to the root or to
+    a node already marked, ascending (its own heapsort), each once; marks are set on them."""
+    from demfat.linalg import reach
+
+    rng = np.random.default_rng(4)
+    n = 400
+    parent = np.array([rng.integers(j + 1, n) for j in range(n - 1)] + [-1], np.int64)
+    mark, found = np.zeros(n, np.bool_), np.empty(n, np.int32)
+    premarked = rng.choice(n, 20, replace=False)
+    mark[premarked] = True
+    starts = rng.choice(n, 30)
+    want = set()
+    for j in starts:
+        while j >= 0 and j not in premarked:
+            want.add(int(j))
+            j = parent[j]
+    got = reach(parent, starts, mark, found)
+    assert got.tolist() == sorted(want)
+    assert mark.sum() == len(want) + len(premarked)
