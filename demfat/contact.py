@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from demfat._jit import INLINE, JIT, njit
+from demfat._jit import JIT, njit
 
 #: Viscous damping ratio of the paper's dashpots: c = 0.141 sqrt(k_n m) (Sec. 2.1).
 DAMPING_RATIO = 0.141
@@ -89,7 +89,7 @@ def contact_forces(dn, ds, kn, ks, damage):
     return s * kn * dn, s * ks * ds
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def _resultant_one(fn, fs, dn, ds):
     """Eq. 3-5 for one contact: (F, theta, delta); see ``resultant``."""
     theta = math.atan2(fn, fs)

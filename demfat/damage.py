@@ -24,14 +24,14 @@ def damage_from_crack(ratio, p):
     return 1.0 - (1.0 - ratio) / (1.0 + p * ratio)
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def damage_per_crack(a_c, p, length):
     """Eq. 14: dD/da_c = (1 + p) / (l_c (1 + p a_c/l_c)^2), in 1/m."""
     x = 1.0 + p * a_c / length
     return (1.0 + p) / (length * x * x)
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def paris_rate(g, modulus, c, m, k_ref):
     """Eq. 16 with a reference intensity: da/dN = C (sqrt(G E) / K_ref)^M, m/cycle.
 
@@ -40,13 +40,13 @@ def paris_rate(g, modulus, c, m, k_ref):
     return c * (g * modulus / (k_ref * k_ref)) ** (0.5 * m)
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def force_release(k0, delta_prev, force_prev, delta, force):
     """Sec. 3.2 (a): p = -k_0 (delta_i - delta_{i-1}) / (F_i - F_{i-1})."""
     return -k0 * (delta - delta_prev) / (force - force_prev)
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def released_energy(delta_prev, force_prev, delta, force):
     """Sec. 3.2 (b): U_c = |delta_{i-1} F_i - delta_i F_{i-1}| / 2, the triangle (0,0), i-1, i; J."""
     return 0.5 * abs(delta_prev * force - delta * force_prev)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from demfat import schemes, stepping
+from demfat import ahead, schemes, stepping
 from demfat.crackfront import CrackFronts, initiate
 from demfat.blocks import Blocks, SpectrumStop
 from demfat.errors import SingularStiffness, SolverFailure
@@ -268,6 +268,7 @@ class _Loop:
                            self.dbar0, s.a_rel_max, float(s.max_steps)])
         h = history.data
         kn, ks = self.sp.kn[t.tips], self.sp.ks[t.tips]
+        ahead.wait()  # on a first run, these kernels compiled in a second process
         event = stepping.CONTINUE
         while event == stepping.CONTINUE:
             if history.n == history.size:

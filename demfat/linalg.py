@@ -113,37 +113,32 @@ def reach(parent, start, mark, found):
             found[count] = j
             count += 1
             j = parent[j]
-    _heap_sort(found, count)  # a topological order: parents have larger indices
+    # Heapsort (Williams 1964) of found[:count], one sift-down loop for both phases: a few
+    # lines where np.sort compiles numba's generic quicksort. Ascending is a topological
+    # order: parents have larger indices.
+    heap, end = count // 2, count
+    while end > 1:
+        if heap > 0:  # building the heap
+            heap -= 1
+            root = heap
+        else:  # the largest to the end
+            end -= 1
+            found[0], found[end] = found[end], found[0]
+            root = 0
+        value = found[root]
+        while 2 * root + 1 < end:
+            child = 2 * root + 1
+            if child + 1 < end and found[child + 1] > found[child]:
+                child += 1
+            if found[child] <= value:
+                break
+            found[root] = found[child]
+            root = child
+        found[root] = value
     order = np.empty(count, found.dtype)
     for t in range(count):
         order[t] = found[t]
     return order
-
-
-@njit(**INLINE)
-def _sift_down(a, root, end):
-    """Restore the max-heap a[root:end] below ``root``."""
-    value = a[root]
-    while 2 * root + 1 < end:
-        child = 2 * root + 1
-        if child + 1 < end and a[child + 1] > a[child]:
-            child += 1
-        if a[child] <= value:
-            break
-        a[root] = a[child]
-        root = child
-    a[root] = value
-
-
-@njit(**INLINE)
-def _heap_sort(a, count):
-    """Sort a[:count] in place, ascending (heapsort, Williams 1964): a few loops where
-    np.sort compiles numba's generic quicksort."""
-    for root in range(count // 2 - 1, -1, -1):
-        _sift_down(a, root, count)
-    for end in range(count - 1, 0, -1):
-        a[0], a[end] = a[end], a[0]
-        _sift_down(a, 0, end)
 
 
 @njit(**JIT)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from demfat import interrupt
+from demfat import ahead, interrupt
 from demfat.case import Case, CaseError
 from demfat.damage import paris_rate
 from demfat.fatigue import FatigueSettings, run_fatigue
@@ -221,6 +221,8 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
 def _set_up(case):
     """The specimen, its solver (the factorisation) and the intact delta_bar, with times."""
     start = time.perf_counter()
+    if case.solver.kind == "implicit" and case.fatigue.scheme == "paper":
+        ahead.start()  # a first run: its compiled steps compile meanwhile on another core
     specimen = build_specimen(case)
     t_build = time.perf_counter() - start
     solver = make_solver(case.solver.kind, specimen, case.solver, case.material.density)

@@ -1,0 +1,46 @@
+"""The kernels a first run compiles ahead in a second process (``demfat.ahead``)."""
+
+from demfat import ahead, stepping, tips
+from demfat.fatigue import FatigueSettings, run_fatigue
+from demfat.solvers import factor
+from demfat.solvers.implicit import ImplicitSolver
+from demfat.specimen import square_plate
+
+
+def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
+    """A short paper-scheme run with the implicit solver (tip moves included) calls each
+    kernel of ``demfat.ahead`` with exactly the types of its example arguments, so the
+    second process compiles what the run then loads from the cache, not another signature."""
+    expected = ahead._kernels()
+    seen = {}
+
+    def recording(module, name):
+        kernel = getattr(module, name)
+
+        def call(*args):
+            seen.setdefault(kernel, set()).add(ahead.signature(args))
+            return kernel(*args)
+
+        monkeypatch.setattr(module, name, call)
+
+    recording(tips, "tip_state")
+    recording(stepping, "write_row")
+    recording(stepping, "paper_steps")
+    recording(factor, "unit_lower_transpose_solve_at")
+    sp = square_plate(0.1, 0.16, 1.0, 4e-3, 0.012, 1e6, 1e10, 1e10)
+    solver = ImplicitSolver.for_specimen(sp)
+    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.02, scheme="paper",
+                               step_control="fixed", a_rel_max=0.5)
+    outcome = run_fatigue(sp, solver, settings, sp.delta_bar_intact)
+    assert len(outcome.crack_paths[0]) >= 2, outcome  # tips moved: restricted solves ran
+    for kernel, arguments in expected:
+        assert seen.get(kernel) == {ahead.signature(arguments)}, kernel
+
+def test_nothing_starts_where_the_cache_holds_the_kernels():
+    """With the kernels in the cache (compiled above or by an earlier run) no second
+    process is started."""
+    for kernel, arguments in ahead._kernels():
+        kernel.compile(ahead.signature(arguments))
+    ahead.start()
+    assert ahead._process is None
+    ahead.wait()
