@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from demfat import loopstate, schemes, stepping
+from demfat import ahead, loopstate, schemes, stepping
 from demfat.crackfront import CrackFronts, initiate
 from demfat.blocks import Blocks, SpectrumStop
 from demfat.errors import SingularStiffness, SolverFailure
@@ -308,6 +308,7 @@ class _Loop:
                            self.dbar0, s.a_rel_max, float(s.max_steps)])
         h = history.data
         kn, ks = self.sp.kn[t.tips], self.sp.ks[t.tips]
+        ahead.wait()  # on a first run, these kernels compiled in a second process
         event = stepping.CONTINUE
         while event == stepping.CONTINUE and history.n < history.size:
             stop = min(history.size, history.n + 2000)  # back here for progress and Ctrl-C
