@@ -23,8 +23,10 @@ def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
 
         monkeypatch.setattr(module, name, call)
 
+    # write_row is also called by the compiled paper_steps, which must see the kernel itself
+    # in its module, not a recording wrapper: its signatures are read from the dispatcher.
+    before = set(stepping.write_row.signatures)
     recording(tips, "tip_state")
-    recording(stepping, "write_row")
     recording(stepping, "paper_steps")
     recording(factor, "unit_lower_transpose_solve_at")
     sp = square_plate(0.1, 0.16, 1.0, 4e-3, 0.012, 1e6, 1e10, 1e10)
@@ -34,7 +36,13 @@ def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
     outcome = run_fatigue(sp, solver, settings, sp.delta_bar_intact)
     assert len(outcome.crack_paths[0]) >= 2, outcome  # tips moved: restricted solves ran
     for kernel, arguments in expected:
-        assert seen.get(kernel) == {ahead.signature(arguments)}, kernel
+        if kernel is stepping.write_row:
+            signatures = set(kernel.signatures)
+            assert ahead.signature(arguments) in signatures, signatures
+            assert signatures - before <= {ahead.signature(arguments)}, signatures
+        else:
+            assert seen.get(kernel) == {ahead.signature(arguments)}, kernel
+
 
 def test_nothing_starts_where_the_cache_holds_the_kernels():
     """With the kernels in the cache (compiled above or by an earlier run) no second
