@@ -5,6 +5,7 @@ Exit codes: 0 success, 1 the run failed, 2 bad input or usage, 130 interrupted.
 
 import atexit
 import gc
+import os
 import signal
 import sys
 import time
@@ -125,13 +126,15 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
     except DemfatError as exc:
         _fail(str(exc), 1)
     except KeyboardInterrupt:
-        _fail("interrupted; no result written (an earlier result is unchanged)", 130)
+        _interrupted("interrupted; no result written (an earlier result is unchanged)")
     finally:  # the caller's handlers back (the command can run inside another program)
         signal.signal(signal.SIGINT, previous[0])
         signal.signal(signal.SIGTERM, previous[1])
     if not summary.written:  # ended in the set-up: one line, nothing written
-        _fail(f"run {summary.status}: {summary.stop_reason}",
-              130 if summary.status == "interrupted" else 1)
+        message = f"run {summary.status}: {summary.stop_reason}"
+        if summary.status == "interrupted":
+            _interrupted(message)
+        _fail(message, 1)
     if not quiet:
         s = summary
         typer.echo(f"{s.case_name}: {s.status} ({s.stop_reason})")
@@ -159,7 +162,19 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
         typer.echo(f"error: run failed: {summary.stop_reason}", err=True)
         raise typer.Exit(1)
     if summary.status == "interrupted":
-        raise typer.Exit(130)
+        _interrupted()
+
+
+#: Set when `run` ends interrupted: its files are written, closed and unlocked by then.
+_RUN_INTERRUPTED = []
+
+
+def _interrupted(message=None):
+    """Exit 130 from `run` (with ``message`` as the one error line)."""
+    _RUN_INTERRUPTED.append(True)
+    if message is not None:
+        _fail(message, 130)
+    raise typer.Exit(130)
 
 
 compare_app = typer.Typer(help="Compare results with the LEFM theory or the lattice's "
@@ -525,6 +540,16 @@ def main():
     atexit.register(gc.freeze)
     try:
         app()
+    except SystemExit as exc:
+        if exc.code == 130 and _RUN_INTERRUPTED:
+            # Ctrl-C answered at once: the interpreter's teardown (up to a second once
+            # numba's kernels are loaded, and a factorisation may still run in a daemon
+            # thread) is skipped; the exit handlers run and the streams are flushed first.
+            atexit._run_exitfuncs()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
+        raise
     except InputError as exc:  # pragma: no cover - raised outside a command
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -288,6 +289,39 @@ def test_ctrl_c_during_the_set_up_is_honoured_at_once(tmp_path):
     assert code == 130 and "Traceback" not in err, err
     assert "interrupted by the user during the set-up" in err and len(err.splitlines()) == 1
     assert latency < 1.5, latency
+    assert not list(tmp_path.glob("big.h5*"))
+
+
+#: `demfat run` with lines on stderr at the start and the end of the factorisation.
+MARKED_RUN = Path(__file__).resolve().parents[1] / "benchmarks" / "marked_run.py"
+
+
+def sigint_in_the_factorisation(tmp_path, diameter, delay):
+    """(latency, exit code, stderr lines without the markers, factorisation ended before
+    the signal) of a SIGINT sent ``delay`` s after the factorisation starts."""
+    proc = subprocess.Popen([sys.executable, str(MARKED_RUN), "run",
+                             str(large_plate(tmp_path, diameter)), "-o",
+                             str(tmp_path / "big.h5"), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    while "marker: factorising" not in proc.stderr.readline():
+        assert proc.poll() is None, proc.communicate()
+    time.sleep(delay)
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    latency = time.monotonic() - sent
+    lines = [line for line in err.splitlines() if not line.startswith("marker:")]
+    return latency, proc.returncode, lines, "marker: factorised" in err
+
+
+def test_ctrl_c_during_the_factorisation_is_honoured_within_1_s(tmp_path):
+    """SIGINT 1 s into CHOLMOD's factorisation of a 144,000-particle plate (3-6 s on this
+    loaded machine) ends the run within 1 s (measured 0.1-0.25 s; 2.3 s through cvxopt,
+    which holds the interpreter lock to the end), exit 130, one line, nothing written."""
+    latency, code, lines, ended = sigint_in_the_factorisation(tmp_path, 1 / 3000, 1.0)
+    assert code == 130 and not ended, (code, ended, lines)
+    assert len(lines) == 1 and "interrupted by the user during the set-up" in lines[0], lines
+    assert latency < 1.0, latency
     assert not list(tmp_path.glob("big.h5*"))
 
 

@@ -2,7 +2,8 @@
 
 The stiffness is symmetric positive definite once the constraints are removed, so a Cholesky
 factorisation stores half of an LU. CHOLMOD's supernodal Cholesky (Chen, Davis, Hager &
-Rajamanickam 2008, through cvxopt) computes P K0 P^T = C C^T with its own fill-reducing
+Rajamanickam 2008; the library of cvxopt's wheel called directly, ``cholmod_lib``, so that
+the interpreter lock is released, else through cvxopt) computes P K0 P^T = C C^T with its own fill-reducing
 ordering; it is rewritten once as a unit lower L = C diag(C)^-1 and D = diag(C)^2 in CSC
 arrays (float64 values, int32 row indices, the exact zeros of supernodal padding dropped),
 on which the solver's own sparse triangular solves run (``demfat.linalg``). Where cvxopt is
@@ -13,31 +14,15 @@ import ctypes
 
 import numpy as np
 
+from demfat.solvers.cholmod_lib import DirectFactor, library, supernodes
 from demfat.linalg import (elimination_tree, sparse_triangular_solve,
                            unit_lower_from_cholesky, unit_lower_from_supernodes,
                            unit_lower_solve, unit_lower_transpose_solve,
                            unit_lower_transpose_solve_at)
 
 
-class _CholmodFactor(ctypes.Structure):
-    """CHOLMOD's cholmod_factor (cholmod.h, unchanged from CHOLMOD 1 to 5)."""
-
-    _fields_ = [(name, ctypes.c_size_t) for name in ("n", "minor")] + [
-        (name, ctypes.c_void_p) for name in ("Perm", "ColCount", "IPerm")] + [
-        ("nzmax", ctypes.c_size_t)] + [
-        (name, ctypes.c_void_p) for name in ("p", "i", "x", "z", "nz", "next", "prev")] + [
-        (name, ctypes.c_size_t) for name in ("nsuper", "ssize", "xsize", "maxcsize",
-                                             "maxesize")] + [
-        (name, ctypes.c_void_p) for name in ("super", "pi", "px", "s")] + [
-        (name, ctypes.c_int) for name in ("ordering", "is_ll", "is_super", "is_monotonic",
-                                          "itype", "xtype", "dtype", "useGPU")]
-
-
 def _supernodes(factor, n):
-    """Views (no copy) of the supernodal arrays of a cvxopt CHOLMOD factor: first column,
-    row start, value start per supernode, rows, values and the ordering; None unless it is
-    a real double supernodal L L^T with 64-bit indices of order n (what is checked of the
-    layout before any array is read)."""
+    """``cholmod_lib.supernodes`` of a cvxopt CHOLMOD factor (a capsule), or None."""
     capsule_name = ctypes.pythonapi.PyCapsule_GetName
     capsule_name.restype, capsule_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
     pointer = ctypes.pythonapi.PyCapsule_GetPointer
@@ -45,17 +30,30 @@ def _supernodes(factor, n):
     name = capsule_name(factor)
     if name != b"CHOLMOD FACTOR D L":
         return None
-    f = _CholmodFactor.from_address(pointer(factor, name))
-    if (f.n, f.minor, f.is_ll, f.is_super, f.itype, f.xtype, f.dtype) != (n, n, 1, 1, 2, 1, 0):
+    return supernodes(pointer(factor, name), n)
+
+
+def _direct_factor(k0, order):
+    """(perm, factor, supernodes) from CHOLMOD called directly (``cholmod_lib``: the
+    interpreter lock released, so Ctrl-C is answered while it runs), or None where the
+    library or its layout is not the expected one."""
+    lib = library()
+    if lib is None:
         return None
+    try:
+        factor = DirectFactor(lib, k0, order)
+    except LookupError:
+        return None
+    arrays = supernodes(factor.address, k0.shape[0])
+    return None if arrays is None else _in_place(factor, arrays)
 
-    def view(address, length, kind):
-        return np.ctypeslib.as_array(ctypes.cast(address, ctypes.POINTER(kind)), (length,))
 
-    m = f.nsuper + 1
-    return (view(f.super, m, ctypes.c_int64), view(f.pi, m, ctypes.c_int64),
-            view(f.px, m, ctypes.c_int64), view(f.s, f.ssize, ctypes.c_int64),
-            view(f.x, f.xsize, ctypes.c_double), view(f.Perm, n, ctypes.c_int64))
+def _in_place(factor, arrays):
+    """(perm, factor, supernodal blocks) from ``supernodes``' arrays."""
+    *blocks, ordering = arrays
+    perm = np.empty(len(ordering), np.int64)
+    perm[ordering] = np.arange(len(ordering))  # row k of the factor is dof ordering[k]
+    return perm, factor, blocks
 
 
 def _cholmod_factor(k0, order=None):
@@ -65,6 +63,9 @@ def _cholmod_factor(k0, order=None):
     (``SparseFactor._rewrite``); otherwise lower = (indptr, indices, data, diag) of the unit
     L and D, copied out through cvxopt's getfactor (16 bytes per entry more at the peak),
     and the factor is not kept. Raises RuntimeError if K0 is not positive definite."""
+    direct = _direct_factor(k0, order)
+    if direct is not None:
+        return None, *direct
     import scipy.sparse as sp
     from cvxopt import cholmod, matrix, spmatrix
 
@@ -88,12 +89,10 @@ def _cholmod_factor(k0, order=None):
         cholmod.options.clear()
         cholmod.options.update(options)
     del a
-    perm = np.empty(n, np.int64)
     arrays = _supernodes(factor, n)
     if arrays is not None:
-        *blocks, ordering = arrays
-        perm[ordering] = np.arange(n)  # row k of the factor is dof ordering[k]
-        return None, perm, factor, blocks
+        return None, *_in_place(factor, arrays)
+    perm = np.empty(n, np.int64)
     # P b for b = 0, 1, ..., n-1 is the ordering itself: row k of the factor is dof order[k].
     ordering = matrix(np.arange(n, dtype=float))
     cholmod.solve(factor, ordering, sys=7)
@@ -202,6 +201,8 @@ class SparseFactor:
         first restricted solve) on CHOLMOD's supernodes: dense blocks, BLAS."""
         if self.lu is not None:
             return self.lu.solve(b)
+        if isinstance(self._cholmod, DirectFactor) and self._lower is None:
+            return self._cholmod.solve(b)
         if self._lower is None:
             from cvxopt import cholmod, matrix
 
