@@ -542,10 +542,10 @@ def main():
         app()
     except SystemExit as exc:
         if exc.code == 130 and _RUN_INTERRUPTED:
-            # Ctrl-C answered at once: the interpreter's teardown (up to a second once
-            # numba's kernels are loaded, and a factorisation may still run in a daemon
-            # thread) is skipped; the exit handlers run and the streams are flushed first.
-            atexit._run_exitfuncs()
+            # Ctrl-C answered at once: the exit handlers and the interpreter's teardown (up
+            # to a second once numba's kernels are loaded) are skipped, also because a
+            # factorisation or numba's start-up may still run in a daemon thread, on objects
+            # they would free. Only the streams are flushed.
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(130)

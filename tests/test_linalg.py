@@ -193,12 +193,88 @@ def test_supernodes_read_in_place_equal_getfactor(plate_factory, monkeypatch):
 
     sp_ = plate_factory(4e-3)
     in_place = ImplicitSolver.for_specimen(sp_)._k0
+    monkeypatch.setattr(factor_module, "_direct_factor", lambda k0, order: None)
     monkeypatch.setattr(factor_module, "_supernodes", lambda factor, n: None)
     copied = ImplicitSolver.for_specimen(sp_)._k0
     assert np.array_equal(in_place._perm_r, copied._perm_r)
     for a, b in zip(in_place._l, copied._l):
         assert np.array_equal(a, b)
     assert np.array_equal(in_place._udiag, copied._udiag)
+
+
+def _factor_pair(k0, monkeypatch, order=None):
+    """SparseFactor of k0 from CHOLMOD called directly, and through cvxopt."""
+    from demfat.solvers import factor as factor_module
+    from demfat.solvers.cholmod_lib import DirectFactor
+
+    direct = SparseFactor(k0, order)
+    assert isinstance(direct._cholmod, DirectFactor)
+    with monkeypatch.context() as m:
+        m.setattr(factor_module, "_direct_factor", lambda k0, order: None)
+        through_cvxopt = SparseFactor(k0, order)
+    assert not isinstance(through_cvxopt._cholmod, DirectFactor)
+    return direct, through_cvxopt
+
+
+@pytest.mark.parametrize("given_order", [False, True])
+def test_direct_cholmod_is_cvxopts_bit_for_bit(plate_factory, monkeypatch, given_order):
+    """CHOLMOD called directly (the interpreter lock released) computes what cvxopt's
+    symbolic, numeric and solve compute: the same ordering, the same factor and the same
+    first solve, bit for bit; with an order offered too (CHOLMOD keeps its own or the given
+    one by the same rule)."""
+    solver = ImplicitSolver.for_specimen(plate_factory(4e-3))
+    k0 = solver._k0
+    stiffness = _reduced_stiffness_of(solver)
+    order = np.random.default_rng(1).permutation(stiffness.shape[0]) if given_order else None
+    direct, through_cvxopt = _factor_pair(stiffness, monkeypatch, order)
+    b = np.random.default_rng(0).normal(size=(stiffness.shape[0], 2))
+    assert np.array_equal(direct.solve(b), through_cvxopt.solve(b))  # on the supernodes
+    assert np.array_equal(direct.solve(b[:, 0]), through_cvxopt.solve(b[:, 0]))
+    assert np.array_equal(direct._perm_r, through_cvxopt._perm_r)
+    for a, c in zip(direct._l, through_cvxopt._l):
+        assert np.array_equal(a, c)
+    assert np.array_equal(direct._udiag, through_cvxopt._udiag)
+    if not given_order:
+        assert np.array_equal(direct._perm_r, k0._perm_r)
+
+
+def test_direct_cholmod_reports_what_is_not_positive_definite(plate_factory, monkeypatch,
+                                                              capfd):
+    """A stiffness that is not positive definite is refused by both routes with the same
+    column, and CHOLMOD prints nothing."""
+    from demfat.solvers import factor as factor_module
+
+    k0 = _reduced_stiffness_of(ImplicitSolver.for_specimen(plate_factory(4e-3))).tolil()
+    k0[7, 7] = -k0[7, 7]
+    k0 = k0.tocsc()
+    messages = []
+    for route in (factor_module._direct_factor, lambda k0, order: None):
+        monkeypatch.setattr(factor_module, "_direct_factor", route)
+        with pytest.raises(RuntimeError, match="not positive definite") as err:
+            SparseFactor(k0)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1]
+    assert capfd.readouterr() == ("", "")
+
+
+def test_direct_cholmod_falls_back_to_cvxopt_on_an_unexpected_layout(plate_factory,
+                                                                     monkeypatch):
+    """Should CHOLMOD's Common not start with the fields and defaults of cholmod.h, the
+    factorisation goes through cvxopt as before."""
+    from demfat.solvers import cholmod_lib
+    from demfat.solvers.cholmod_lib import DirectFactor
+
+    monkeypatch.setitem(cholmod_lib.DEFAULTS, "maxrank", 4)
+    factor = ImplicitSolver.for_specimen(plate_factory(4e-3))._k0
+    assert factor.backend_used == "cholmod" and not isinstance(factor._cholmod, DirectFactor)
+
+
+def _reduced_stiffness_of(solver):
+    """K0 of ``solver`` on its free dofs (CSC), assembled again."""
+    from demfat.solvers.implicit import _reduced_stiffness
+
+    return _reduced_stiffness(solver._packing, solver._kn, solver._ks, solver._d0,
+                              solver._reduced, solver._n)
 
 
 def test_nested_dissection_order_changes_nothing_but_the_factor(plate_factory, monkeypatch):

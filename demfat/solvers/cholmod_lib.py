@@ -166,7 +166,8 @@ class DirectFactor:
         # As cvxopt's symbolic: cholmod_analyze_p, a NULL permutation when none is given.
         self.address = lib.cholmod_l_analyze_p(
             ctypes.byref(a), None if perm is None else perm.ctypes.data, None, 0, common)
-        weakref.finalize(self, _free, lib, self.address, common)
+        # Not at exit: a factorisation abandoned by Ctrl-C may still be using the factor.
+        weakref.finalize(self, _free, lib, self.address, common).atexit = False
         if not self.address or not lib.cholmod_l_factorize(ctypes.byref(a), self.address,
                                                            common):
             raise MemoryError
