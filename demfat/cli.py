@@ -77,17 +77,20 @@ class _StopRequest:
     """Ctrl-C / SIGTERM handler: the first signal asks the fatigue loop to stop after the
     current step (it then writes what it computed, status interrupted); a second one stops at
     once. A flag, not an exception raised at an arbitrary point, so numba and h5py are never
-    interrupted mid-call."""
+    interrupted mid-call. Until the run first looks at the flag (the imports and the checks
+    of the case, up to a few seconds on a loaded machine, before the set-up) nothing is
+    computed and the first signal stops at once too."""
 
     def __init__(self):
-        self.requested = False
+        self.requested = self.polled = False
 
     def __call__(self, signum, frame):
-        if self.requested:
+        if self.requested or not self.polled:
             raise KeyboardInterrupt
         self.requested = True
 
     def is_set(self):
+        self.polled = True
         return self.requested
 
 

@@ -283,13 +283,29 @@ def sigint_latency(tmp_path, diameter, delay):
 
 
 def test_ctrl_c_during_the_set_up_is_honoured_at_once(tmp_path):
-    """SIGINT during the set-up of a 64,000-particle plate ends the run within 1.5 s
+    """SIGINT during the set-up of a 64,000-particle plate ends the run within 1 s
     (measured about 0.1 s), exit 130, one line, nothing written."""
     latency, code, err = sigint_latency(tmp_path, 0.5e-3, 0.3)
     assert code == 130 and "Traceback" not in err, err
     assert "interrupted by the user during the set-up" in err and len(err.splitlines()) == 1
-    assert latency < 1.5, latency
+    assert latency < 1.0, latency
     assert not list(tmp_path.glob("big.h5*"))
+
+
+def test_a_signal_before_the_run_looks_at_its_stop_request_stops_at_once():
+    """Ctrl-C before the run first polls the request (imports, case checks: nothing computed)
+    raises at once; after that the first one only asks the loop to stop, the second raises."""
+    from demfat.cli import _StopRequest
+
+    early = _StopRequest()
+    with pytest.raises(KeyboardInterrupt):
+        early(signal.SIGINT, None)
+    stop = _StopRequest()
+    assert not stop.is_set()
+    stop(signal.SIGINT, None)
+    assert stop.is_set()
+    with pytest.raises(KeyboardInterrupt):
+        stop(signal.SIGINT, None)
 
 
 #: `demfat run` with lines on stderr at the start and the end of the factorisation.
@@ -330,7 +346,7 @@ def test_ctrl_c_during_the_set_up_of_256k_particles(tmp_path):
     """The same at d = 0.25 mm (256,000 particles, set-up of 11-13 s), signalled 2 s in."""
     latency, code, err = sigint_latency(tmp_path, 0.25e-3, 2.0)
     assert code == 130 and "during the set-up" in err, err
-    assert latency < 1.5, latency
+    assert latency < 1.0, latency
 
 
 # -- 8, 9, 10 --------------------------------------------------------------------------------
