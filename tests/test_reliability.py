@@ -97,7 +97,8 @@ def test_two_real_processes_writing_one_result(tmp_path):
     """Two `demfat run -o same.h5` at once: the second refuses while the first runs, and the
     first one's result is readable afterwards."""
     out = tmp_path / "same.h5"
-    first = popen("run", large_plate(tmp_path, 1e-3), "-o", out, "-q")
+    # 64,000 particles: still running when the second process, started after it, checks.
+    first = popen("run", large_plate(tmp_path, 0.5e-3), "-o", out, "-q")
     wait_for(lambda: out.with_name("same.h5.lock").exists())
     second = subprocess.run([sys.executable, "-m", "demfat", "run", CASES / "smoke.toml", "-o",
                              out, "-q"], capture_output=True, text=True, timeout=120)
