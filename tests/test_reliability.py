@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -96,7 +97,8 @@ def test_two_real_processes_writing_one_result(tmp_path):
     """Two `demfat run -o same.h5` at once: the second refuses while the first runs, and the
     first one's result is readable afterwards."""
     out = tmp_path / "same.h5"
-    first = popen("run", large_plate(tmp_path, 1e-3), "-o", out, "-q")
+    # 64,000 particles: still running when the second process, started after it, checks.
+    first = popen("run", large_plate(tmp_path, 0.5e-3), "-o", out, "-q")
     wait_for(lambda: out.with_name("same.h5.lock").exists())
     second = subprocess.run([sys.executable, "-m", "demfat", "run", CASES / "smoke.toml", "-o",
                              out, "-q"], capture_output=True, text=True, timeout=120)
@@ -293,12 +295,61 @@ def sigint_latency(tmp_path, diameter, delay):
 
 
 def test_ctrl_c_during_the_set_up_is_honoured_at_once(tmp_path):
-    """SIGINT during the set-up of a 64,000-particle plate ends the run within 1.5 s
+    """SIGINT during the set-up of a 64,000-particle plate ends the run within 1 s
     (measured about 0.1 s), exit 130, one line, nothing written."""
     latency, code, err = sigint_latency(tmp_path, 0.5e-3, 0.3)
     assert code == 130 and "Traceback" not in err, err
     assert "interrupted by the user during the set-up" in err and len(err.splitlines()) == 1
-    assert latency < 1.5, latency
+    assert latency < 1.0, latency
+    assert not list(tmp_path.glob("big.h5*"))
+
+
+def test_a_signal_before_the_run_looks_at_its_stop_request_stops_at_once():
+    """Ctrl-C before the run first polls the request (imports, case checks: nothing computed)
+    raises at once; after that the first one only asks the loop to stop, the second raises."""
+    from demfat.cli import _StopRequest
+
+    early = _StopRequest()
+    with pytest.raises(KeyboardInterrupt):
+        early(signal.SIGINT, None)
+    stop = _StopRequest()
+    assert not stop.is_set()
+    stop(signal.SIGINT, None)
+    assert stop.is_set()
+    with pytest.raises(KeyboardInterrupt):
+        stop(signal.SIGINT, None)
+
+
+#: `demfat run` with lines on stderr at the start and the end of the factorisation.
+MARKED_RUN = Path(__file__).resolve().parents[1] / "benchmarks" / "marked_run.py"
+
+
+def sigint_in_the_factorisation(tmp_path, diameter, delay):
+    """(latency, exit code, stderr lines without the markers, factorisation ended before
+    the signal) of a SIGINT sent ``delay`` s after the factorisation starts."""
+    proc = subprocess.Popen([sys.executable, str(MARKED_RUN), "run",
+                             str(large_plate(tmp_path, diameter)), "-o",
+                             str(tmp_path / "big.h5"), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    while "marker: factorising" not in proc.stderr.readline():
+        assert proc.poll() is None, proc.communicate()
+    time.sleep(delay)
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    latency = time.monotonic() - sent
+    lines = [line for line in err.splitlines() if not line.startswith("marker:")]
+    return latency, proc.returncode, lines, "marker: factorised" in err
+
+
+def test_ctrl_c_during_the_factorisation_is_honoured_within_1_s(tmp_path):
+    """SIGINT 1 s into CHOLMOD's factorisation of a 144,000-particle plate (3-6 s on this
+    loaded machine) ends the run within 1 s (measured 0.1-0.25 s; 2.3 s through cvxopt,
+    which holds the interpreter lock to the end), exit 130, one line, nothing written."""
+    latency, code, lines, ended = sigint_in_the_factorisation(tmp_path, 1 / 3000, 1.0)
+    assert code == 130 and not ended, (code, ended, lines)
+    assert len(lines) == 1 and "interrupted by the user during the set-up" in lines[0], lines
+    assert latency < 1.0, latency
     assert not list(tmp_path.glob("big.h5*"))
 
 
@@ -307,7 +358,7 @@ def test_ctrl_c_during_the_set_up_of_256k_particles(tmp_path):
     """The same at d = 0.25 mm (256,000 particles, set-up of 11-13 s), signalled 2 s in."""
     latency, code, err = sigint_latency(tmp_path, 0.25e-3, 2.0)
     assert code == 130 and "during the set-up" in err, err
-    assert latency < 1.5, latency
+    assert latency < 1.0, latency
 
 
 # -- 8, 9, 10 --------------------------------------------------------------------------------
