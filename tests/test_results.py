@@ -182,19 +182,6 @@ def test_factorisation_out_of_memory_is_one_line_exit_1(tmp_path, monkeypatch):
     assert "no result written" in lines[0] and not list(tmp_path.iterdir())
 
 
-def test_solver_detects_a_loose_particle(plate_factory):
-    """Breaking all four contacts of one particle leaves it free: SingularStiffness."""
-    from demfat.solvers.implicit import ImplicitSolver
-
-    sp = plate_factory(4e-3)
-    solver = ImplicitSolver.for_specimen(sp)
-    particle = 5 * round(PLATE["width"] / 4e-3) + 7
-    loose = np.flatnonzero((sp.packing.contacts == particle).any(axis=1))
-    solver.set_damage(loose, 1.0)
-    with pytest.raises(SingularStiffness):
-        solver.commit()
-
-
 def test_console_script_is_installed():
     """The `demfat` console script sits beside the interpreter and matches `python -m demfat`."""
     script = os.path.join(os.path.dirname(sys.executable), "demfat")

@@ -108,21 +108,65 @@ class ImplicitSolver:
         self._kn = np.asarray(kn, float)
         self._ks = np.asarray(ks, float)
         n_p = packing.n_particles
-        radii = packing.radii
         # scale = d(physical dof)/d(solver dof): 1 for u_x, u_y and 1/r for theta = phi / r;
         # generalised forces are physical ones times scale (M -> M / r).
-        scale = np.column_stack([np.ones(n_p), np.ones(n_p), 1.0 / radii]).ravel()
+        self._scale = np.column_stack([np.ones(n_p), np.ones(n_p), 1.0 / packing.radii]).ravel()
+        self._load = np.asarray(load, float).ravel() * self._scale  # moments M -> M / r
+        self._measure = np.asarray(measure, float).ravel() * self._scale
+        self._held = np.unique(3 * constraints[:, 0] + constraints[:, 1])  # the specimen's
+        damage = np.array(damage, float)
+        broken = np.flatnonzero(damage >= 1.0)
+        self._pins = self._free_bodies(damage, self._held, broken)
+        self._factorise(damage)
+
+    @property
+    def pinned(self) -> np.ndarray:
+        """(k, 2) (particle, dof) pairs the solver fixed to remove free bodies."""
+        return np.column_stack([self._pins // 3, self._pins % 3])
+
+    def _free_bodies(self, damage, held, broken):
+        """Dofs to fix, beyond ``held``, for the free bodies the ``broken`` contacts leave
+        (demfat.mechanisms); while pins are held, every broken bond is one they may rest
+        on (``_pin_bonds``)."""
+        from demfat.mechanisms import free_body_dofs
+
+        if not len(broken):
+            return np.zeros(0, np.int64)
+        return free_body_dofs(self._packing, self._kn, self._ks, damage, held, broken,
+                              self._load)
+
+    def _check_free_bodies(self, contacts, before):
+        """After ``set_damage``: new free bodies where ``contacts`` reached D = 1, or pins that
+        no longer hold where a bond they may rest on healed; refactorise if the pins change."""
+        d = self._d
+        if (self._pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
+            pins = self._free_bodies(d, self._held, np.flatnonzero(d >= 1.0))
+        else:
+            new = contacts[(d[contacts] >= 1.0) & (before < 1.0)]
+            if not len(new):
+                return
+            pins = np.union1d(self._pins, self._free_bodies(
+                d, np.union1d(self._held, self._pins), new))
+        if not np.array_equal(pins, self._pins):
+            self._pins = pins
+            self._factorise(d.copy())
+
+    def _factorise(self, damage):
+        """Factorise K(damage) with the specimen's constraints and the free-body pins; the
+        base of the updates starts empty at that damage."""
+        packing = self._packing
+        n_p = packing.n_particles
+        self._pin_bonds = (damage >= 1.0) if len(self._pins) else np.zeros(len(damage), bool)
         fixed = np.zeros(3 * n_p, bool)
-        fixed[3 * constraints[:, 0] + constraints[:, 1]] = True
+        fixed[self._held] = True
+        fixed[self._pins] = True
         self._free = np.flatnonzero(~fixed)
-        self._scale = scale
         n = len(self._free)
         self._n = n
         self._reduced = np.full(3 * n_p + 1, n, np.int64)  # full dof -> reduced (n = fixed)
         self._reduced[self._free] = np.arange(n)
-        self._load = np.asarray(load, float).ravel() * scale  # moments M -> M / r
         self._f = self._load[self._free]
-        self._g = (np.asarray(measure, float).ravel() * scale)[self._free]
+        self._g = self._measure[self._free]
 
         self._d0 = np.array(damage, float)
         self._d = self._d0.copy()
@@ -231,8 +275,10 @@ class ImplicitSolver:
 
     def set_damage(self, contacts, damage):
         contacts = np.atleast_1d(np.asarray(contacts, np.int64))
+        before = self._d[contacts]
         self._d[contacts] = damage
         self._state_changed()
+        self._check_free_bodies(contacts, before)
         for c in contacts.tolist():
             if self._d[c] != self._d_base[c]:
                 if c not in self._active:

@@ -1,0 +1,128 @@
+"""Free bodies that broken bonds leave, and the degrees of freedom that remove them.
+
+A disc whose bonds are all broken, a cluster no intact bond joins to the constraints, or a
+disc or cluster held by a single bond (a bond pins two discs at its contact point, with no
+moment: the cluster turns about it) is a zero-energy mode of the stiffness K: the
+factorisation is singular, although the mode carries no load and the rest of the specimen has
+a well-defined equilibrium.
+
+Two searches find such modes:
+
+* detached bodies: the connected components of the intact bond graph that hold no
+  constrained dof (scipy.sparse.csgraph); every dof of theirs is fixed;
+* hinged clusters: around given discs (the ends of newly broken bonds), the stiffness of the
+  discs within ``HOPS`` intact bonds of them with the discs beyond held fixed; its null space
+  N (eigenvalues below ``NULL_TOL`` of the largest) holds every mode local to that
+  neighbourhood, and the dofs S chosen by a QR factorisation of N^T with column pivoting
+  (Businger & Golub 1965, Numer. Math. 7:269-276) make N_S invertible.
+
+Fixing S changes no force: any solution u of K u = f plus N c, with c chosen so that u_S = 0,
+is still a solution, so the fixed dofs carry no reaction and every bond's force is that of
+the singular system's equilibrium. That holds only for a mode with no load on it (f . N = 0):
+a loaded free body is a specimen that has come apart, refused as a singular stiffness.
+"""
+
+import numpy as np
+
+from demfat.contact import stiffness_triplets
+from demfat.errors import SingularStiffness
+
+#: Intact bonds from the broken bonds' discs over which a hinged cluster is searched.
+HOPS = 4
+#: Eigenvalue of the neighbourhood's stiffness, relative to its largest, below which a mode
+#: counts as zero-energy (round-off of the dense eigensolver is ~1e-16).
+NULL_TOL = 1e-10
+#: Load on a mode, relative to the largest load on any disc, above which it is loaded.
+LOAD_TOL = 1e-9
+
+
+def _adjacency(n, contacts):
+    from scipy.sparse import coo_matrix
+
+    ones = np.ones(len(contacts))
+    a = coo_matrix((ones, (contacts[:, 0], contacts[:, 1])), shape=(n, n))
+    return (a + a.T).tocsr()
+
+
+def _check_unloaded(load, dofs, modes, what):
+    """SingularStiffness if the load does work on the modes (columns over ``dofs``)."""
+    scale = max(float(np.abs(load).max()), 1e-300)
+    if len(dofs) and np.abs(load[dofs] @ modes).max() > LOAD_TOL * scale:
+        raise SingularStiffness(f"stiffness matrix became singular: {what} carrying load is "
+                                "held by no intact bond (the specimen has come apart)")
+
+
+def detached(packing, damage, constrained):
+    """Discs of the components of the intact bond graph that hold no constrained particle."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = packing.n_particles
+    intact = packing.contacts[np.asarray(damage) < 1.0]
+    _, label = connected_components(_adjacency(n, intact), directed=False)
+    anchored = np.zeros(label.max() + 1, bool)
+    anchored[label[np.asarray(constrained, np.int64)]] = True
+    return np.flatnonzero(~anchored[label])
+
+
+def _neighbourhood(packing, intact, around, hops):
+    adjacency = _adjacency(packing.n_particles, packing.contacts[intact])
+    region = np.zeros(packing.n_particles, bool)
+    region[around] = True
+    frontier = region.copy()
+    for _ in range(hops):
+        reached = (adjacency @ frontier.astype(float)) > 0
+        frontier = reached & ~region
+        region |= reached
+    return np.flatnonzero(region)
+
+
+def hinged_modes(packing, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
+    """Dofs (3 p + k, k = 0 u_x, 1 u_y, 2 theta) to fix that remove the zero-energy modes
+    local to the ``hops``-bond neighbourhood of discs ``around``; ``fixed_dofs`` are already
+    held. ``load`` is the (3 n,) load in the stiffness's dofs."""
+    damage = np.asarray(damage, float)
+    intact = damage < 1.0
+    region = _neighbourhood(packing, intact, np.asarray(around, np.int64), hops)
+    local = np.full(3 * packing.n_particles, -1, np.int64)
+    dofs = (3 * region[:, None] + np.arange(3)).ravel()
+    free = np.ones(3 * packing.n_particles, bool)
+    free[np.asarray(fixed_dofs, np.int64)] = False
+    dofs = dofs[free[dofs]]
+    local[dofs] = np.arange(len(dofs))
+    touching = np.flatnonzero(intact & np.isin(packing.contacts, region).any(axis=1))
+    rows, cols, vals = stiffness_triplets(packing.contacts[touching], packing.normals[touching],
+                                          packing.arms[touching], packing.radii, kn[touching],
+                                          ks[touching], damage[touching])
+    rows, cols = local[rows], local[cols]
+    keep = (rows >= 0) & (cols >= 0)
+    k = np.zeros((len(dofs), len(dofs)))
+    np.add.at(k, (rows[keep], cols[keep]), vals[keep])
+    values, vectors = np.linalg.eigh(k)
+    modes = vectors[:, values < NULL_TOL * max(values.max(), 1e-300)]
+    if not modes.shape[1]:
+        return np.zeros(0, np.int64)
+    _check_unloaded(load, dofs, modes, "a cluster")
+    from scipy.linalg import qr
+
+    # Rotations first: of equally good pivots the rotation is taken (a disc on one bond).
+    order = np.argsort(2 - dofs % 3, kind="stable")
+    _, _, pivots = qr(modes[order].T, pivoting=True, mode="economic")
+    return np.sort(dofs[order][pivots[:modes.shape[1]]])
+
+
+def free_body_dofs(packing, kn, ks, damage, fixed_dofs, broken, load):
+    """Dofs (3 p + k) to fix, beyond ``fixed_dofs``, that remove the free bodies the
+    ``broken`` contacts leave: every dof of a detached body, and the pivots of the hinged
+    clusters around each broken contact in turn, the pins found so far held (module
+    docstring). ``load``: (3 n,) in the stiffness's dofs."""
+    fixed_dofs = np.asarray(fixed_dofs, np.int64)
+    loose = detached(packing, damage, np.unique(fixed_dofs // 3))
+    body = np.setdiff1d((3 * loose[:, None] + np.arange(3)).ravel(), fixed_dofs)
+    if len(body):
+        _check_unloaded(load, body, np.eye(len(body)), "a detached part")
+    held = np.union1d(fixed_dofs, body)
+    for c in np.asarray(broken, np.int64):
+        around = np.setdiff1d(packing.contacts[c], loose)
+        if len(around):
+            held = np.union1d(held, hinged_modes(packing, kn, ks, damage, held, around, load))
+    return np.setdiff1d(held, fixed_dofs)

@@ -1,0 +1,101 @@
+"""Free bodies the broken bonds leave (demfat.mechanisms): found, fixed without load.
+
+The independent check is the equilibrium of the assembled, unpinned stiffness: the
+reactions K u - f at every fixed dof (the specimen's constraints and the pins) vanish when the
+pins only remove unloaded zero-energy modes. Measured: 5.7e-12 (square) and 7.2e-14 (random)
+of the largest disc load; the tolerances are three times that.
+"""
+
+import numpy as np
+import pytest
+
+from demfat.calibration import parallel_bond
+from demfat.errors import SingularStiffness
+from demfat.random_packing import random_packing
+from demfat.solvers.implicit import ImplicitSolver
+from demfat.specimen import outline, tension
+
+D = 1e-3
+
+
+@pytest.fixture(scope="module")
+def random_plate():
+    """A 16 x 16 mm random plate in tension with a 4 mm edge crack, and its central disc."""
+    pk, _ = random_packing(0.016, 0.016, D, 1.5, 3)
+    kn, ks = parallel_bond(pk, 1e10, 0.5, 1.0)
+    x0, y0, x1, y1 = outline(pk)
+    yc = (y0 + y1) / 2
+    sp = tension(pk, x1 - x0, y1 - y0, 1.0, [((x0, yc), (x0 + 0.004, yc))], 1e6, kn, ks)
+    disc = int(np.argmin(((pk.positions - [(x0 + x1) / 2, yc]) ** 2).sum(1)))
+    return sp, disc
+
+
+def bonds_of(packing, discs):
+    return np.flatnonzero(np.isin(packing.contacts, discs).any(axis=1))
+
+
+def reaction_ratio(solver, sp):
+    return np.abs(solver.reactions()).max() / np.abs(sp.load).max()
+
+
+def test_a_disc_cut_loose_is_fixed_as_explicit_constraints_would(plate_factory):
+    """All four bonds of a square-lattice disc broken: its three dofs are pinned, and the
+    equilibrium is that of a solver given those dofs as constraints."""
+    sp = plate_factory(4e-3)
+    particle = 5 * 25 + 7
+    loose = bonds_of(sp.packing, [particle])
+    solver = ImplicitSolver.for_specimen(sp)
+    solver.set_damage(loose, 1.0)
+    solver.commit()
+    assert solver.pinned.tolist() == [[particle, 0], [particle, 1], [particle, 2]]
+    damage = sp.damage0.copy()
+    damage[loose] = 1.0
+    fixed = np.vstack([sp.constraints, [[particle, k] for k in range(3)]])
+    ref = ImplicitSolver(sp.packing, sp.kn, sp.ks, sp.load, fixed, sp.measure, damage)
+    assert abs(solver.delta_bar() / ref.delta_bar() - 1) < 1e-13
+    assert reaction_ratio(solver, sp) < 2e-11
+
+
+def test_a_disc_on_one_bond_has_one_dof_pinned_and_no_reaction(random_plate):
+    sp, disc = random_plate
+    solver = ImplicitSolver.for_specimen(sp)
+    before = {tuple(p) for p in solver.pinned.tolist()}
+    solver.set_damage(bonds_of(sp.packing, [disc])[1:], 1.0)
+    solver.commit()
+    added = {tuple(p) for p in solver.pinned.tolist()} - before
+    assert len(added) == 1 and next(iter(added))[0] == disc
+    assert reaction_ratio(solver, sp) < 2e-13
+
+
+def test_a_pair_hinged_on_one_bond_loses_its_two_modes_and_regains_them(random_plate):
+    """Two bonded discs held by one bond to the rest: two zero-energy modes (6 dofs, 4
+    constraints), two pins, no reaction; when one of the broken bonds is restored to D = 0.5
+    the pins are found anew and the state is that of a solver built at that damage."""
+    sp, disc = random_plate
+    pk = sp.packing
+    other = int(next(q for q in pk.contacts[bonds_of(pk, [disc])].ravel() if q != disc))
+    inner = np.flatnonzero(np.isin(pk.contacts, [disc, other]).all(axis=1))
+    outer = np.setdiff1d(bonds_of(pk, [disc, other]), inner)
+    solver = ImplicitSolver.for_specimen(sp)
+    before = {tuple(p) for p in solver.pinned.tolist()}
+    solver.set_damage(outer[1:], 1.0)
+    solver.commit()
+    added = {tuple(p) for p in solver.pinned.tolist()} - before
+    assert len(added) == 2 and {p[0] for p in added} <= {disc, other}
+    assert reaction_ratio(solver, sp) < 2e-13
+    solver.set_damage(outer[1:2], 0.5)
+    solver.commit()
+    damage = sp.damage0.copy()
+    damage[outer[2:]], damage[outer[1]] = 1.0, 0.5
+    fresh = ImplicitSolver(pk, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure, damage)
+    assert np.array_equal(solver.pinned, fresh.pinned) and len(solver.pinned) < len(before) + 2
+    assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 1e-13
+
+
+def test_a_loaded_disc_cut_loose_is_a_singular_stiffness(plate_factory):
+    """A disc of the loaded top row with all its bonds broken: the specimen has come apart."""
+    sp = plate_factory(4e-3)
+    top = int(np.flatnonzero(sp.load[:, 1] > 0)[3])
+    solver = ImplicitSolver.for_specimen(sp)
+    with pytest.raises(SingularStiffness, match="carrying load"):
+        solver.set_damage(bonds_of(sp.packing, [top]), 1.0)
