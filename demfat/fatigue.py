@@ -314,7 +314,8 @@ class _Loop:
                 return _event_reason(event)
         for k in np.flatnonzero(ends):
             tip = self.search.next_tip(self.solver, damage, int(t.tips[k]),
-                                       np.delete(t.tips, k), t.direction_of(k))
+                                       np.delete(t.tips, k), t.direction_of(k),
+                                       t.path_of(k))
             if tip is None:
                 return (f"no intact contact in tension within {self.s.tip_radius:g} mean "
                         f"diameters of tip {k} (specimen separated)")

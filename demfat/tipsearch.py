@@ -8,6 +8,16 @@ direction e (docs/cracks.md; without it a tip can walk back along its own faces)
 sideways of the tip (projection 0) stay candidates, so a crack may turn by up to 90 degrees
 in one contact. The candidates come from a slab of the contact points sorted by x (no
 spatial index to build or import at start-up), then the exact distance.
+
+The crack grows continually (Sec. 3.2: the next contact is the one "in whose contact domain
+the crack continually grew"): its faces are the broken facets, end to end. On a lattice the
+facets of consecutive broken contacts share an end point; on a random packing the largest
+force may lie a contact further on, and the contacts across the gap between two broken facets
+then stay intact behind the tip and hold the faces together (bridges, docs/packings.md). So a
+*bridge*, an intact contact whose centre-to-centre segment crosses the gap between two broken
+facets of the tip's path near the tip (the path's facets in order along the crack direction,
+each gap the segment between their nearest end points), is the next tip before any other: the
+bridge of largest tensile normal force.
 """
 
 import numpy as np
@@ -25,7 +35,11 @@ class TipSearch:
     def __init__(self, specimen, radius=SEARCH_RADIUS):
         """``radius``: of the search, in mean diameters."""
         self.kn = specimen.kn
-        self.points = specimen.packing.contact_points
+        pk = specimen.packing
+        self.points = pk.contact_points
+        half = 0.5 * pk.facet_length[:, None] * np.stack([-pk.normals[:, 1], pk.normals[:, 0]], 1)
+        self.facet_ends = np.stack([self.points - half, self.points + half], 1)  #: (m, 2, 2)
+        self.centres = pk.positions[pk.contacts]  #: (m, 2, 2) centres of each contact's discs
         self.radius = radius * specimen.packing.mean_diameter * (1 + 1e-9)
         self.slack = 1e-9 * specimen.packing.mean_diameter  #: m, a sideways point's round-off
         self.by_x = np.argsort(self.points[:, 0], kind="stable")
@@ -39,16 +53,56 @@ class TipSearch:
         slab = self.by_x[lo:hi]
         return slab[np.linalg.norm(self.points[slab] - centre, axis=1) <= self.radius]
 
-    def next_tip(self, solver, damage, old, taken, direction=None):
+    def gaps(self, near, path, direction):
+        """(start, end) points (g, 2) of the gaps between consecutive broken facets of
+        ``path`` whose contact points lie in ``near``, the facets taken in order along the
+        unit ``direction``; gaps shorter than the round-off slack are left out."""
+        chain = np.intersect1d(np.asarray(path, np.int64), near)
+        if len(chain) < 2:
+            return np.empty((0, 2, 2))
+        chain = chain[np.argsort(self.points[chain] @ direction, kind="stable")]
+        a, b = self.facet_ends[chain[:-1]], self.facet_ends[chain[1:]]
+        pairs = np.linalg.norm(a[:, :, None] - b[:, None, :], axis=3).reshape(-1, 4)
+        pick = np.argmin(pairs, axis=1)
+        rows = np.arange(len(chain) - 1)
+        gap = np.stack([a[rows, pick // 2], b[rows, pick % 2]], 1)
+        return gap[pairs[rows, pick] > self.slack]
+
+    def bridges(self, cand, gaps):
+        """The contacts of ``cand`` whose centre-to-centre segment crosses one of ``gaps``."""
+        if not len(gaps) or not len(cand):
+            return cand[:0]
+        p, q = self.centres[cand, 0][:, None], self.centres[cand, 1][:, None]
+        g0, g1 = gaps[None, :, 0], gaps[None, :, 1]
+
+        def side(o, u, v):
+            return np.sign((u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
+                           - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0]))
+
+        hit = (side(p, q, g0) * side(p, q, g1) < 0) & (side(g0, g1, p) * side(g0, g1, q) < 0)
+        return cand[hit.any(axis=1)]
+
+    def next_tip(self, solver, damage, old, taken, direction=None, path=()):
         """Intact contact (D = 0, not in ``taken``) of largest tensile normal force
         k_n delta_n near contact ``old`` and not behind it along the unit crack ``direction``
-        (None: any side); None when no candidate is in tension. Of candidates tied to ``TIE``
-        (the two ends of a symmetric ligament) the one nearest ``old``."""
+        (None: any side); None when no candidate is in tension. A bridge of the broken
+        ``path`` (the tip's contacts, ``old`` last) in tension comes first. Of candidates
+        tied to ``TIE`` (the two ends of a symmetric ligament) the one nearest ``old``."""
         near = self.near(old)
         cand = np.setdiff1d(near[damage[near] == 0.0], taken)
+        if direction is not None and len(path) > 1:
+            bridges = self.bridges(cand, self.gaps(near, path, np.asarray(direction, float)))
+            tip = self._strongest(solver, bridges, old)
+            if tip is not None:
+                return tip
         if direction is not None and len(cand):
             ahead = (self.points[cand] - self.points[old]) @ np.asarray(direction, float)
             cand = cand[ahead >= -self.slack]
+        return self._strongest(solver, cand, old)
+
+    def _strongest(self, solver, cand, old):
+        """The contact of ``cand`` of largest tensile normal force (ties: nearest ``old``);
+        None when none is in tension."""
         if not len(cand):
             return None
         dn, _ = solver.contact_displacements(cand)

@@ -232,3 +232,35 @@ def _position(path):
 
     with h5py.File(path) as f:
         return f["history/tip_position"][...]
+
+
+def test_a_bond_bridging_the_broken_facets_is_the_next_tip(inclined):
+    """A straight cut through a random packing with one crossed bond left intact: that bond
+    (the bridge between its neighbours' facets) is the next tip before a more stretched bond
+    ahead; with no bond skipped the cut has no bridge (guards the continuity of the crack)."""
+    from demfat.cracks import crossings
+    from demfat.tipsearch import TipSearch
+
+    pk = inclined.packing
+    x0, y0, x1, y1 = outline(pk)
+    e = np.array([1.0, 0.0])
+    bonds, s = crossings(pk, (x0, 0.5 * (y0 + y1) + 0.2 * D), e)
+    cut = bonds[s < 0.6 * (x1 - x0)]
+    search = TipSearch(inclined)
+    near = search.near(int(cut[-1]))
+    inside = [j for j in range(1, len(cut) - 1) if np.isin(cut[j - 1:j + 2], near).all()]
+    assert len(inside) >= 4
+    for j in inside:  # both neighbours of the skipped bond within the search radius
+        path = np.delete(cut, j)
+        gaps = search.gaps(search.near(int(path[-1])), path, e)
+        assert search.bridges(search.near(int(path[-1])), gaps).tolist() == [cut[j]]
+    assert not len(search.bridges(near, search.gaps(near, cut, e)))
+    skipped, path = int(cut[-3]), np.delete(cut, -3)
+    old = int(path[-1])
+    opening = np.zeros(pk.n_contacts)
+    opening[search.near(old)] = 2.0
+    opening[skipped] = 1.0
+    damage = np.zeros(pk.n_contacts)
+    damage[path] = 1.0
+    assert search.next_tip(_Tension(opening), damage, old, [], e, path) == skipped
+    assert search.next_tip(_Tension(opening), damage, old, [], e) != skipped
