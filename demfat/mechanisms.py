@@ -8,8 +8,10 @@ a well-defined equilibrium.
 
 Two searches find such modes:
 
-* detached bodies: the connected components of the intact bond graph that hold no
-  constrained dof (scipy.sparse.csgraph); every dof of theirs is fixed;
+* detached bodies: the parts of the intact bond graph that hold no constrained dof; every
+  dof of theirs is fixed. At set-up they are the connected components (scipy.sparse.csgraph);
+  afterwards only a newly broken bond can cut a part off, and a search grown from its two
+  ends finds it (demfat.bond_graph.detached_near), at a cost independent of the packing's size;
 * hinged clusters: around given discs (the ends of newly broken bonds), the stiffness of the
   discs within ``HOPS`` intact bonds of them with the discs beyond held fixed; its null space
   N (eigenvalues below ``NULL_TOL`` of the largest) holds every mode local to that
@@ -24,6 +26,7 @@ a loaded free body is a specimen that has come apart, refused as a singular stif
 
 import numpy as np
 
+from demfat.bond_graph import detached_near, neighbourhood, touching
 from demfat.contact import stiffness_triplets
 from demfat.errors import SingularStiffness
 
@@ -53,7 +56,8 @@ def _check_unloaded(load, dofs, modes, what):
 
 
 def detached(packing, damage, constrained):
-    """Discs of the components of the intact bond graph that hold no constrained particle."""
+    """Discs of the components of the intact bond graph that hold no constrained particle
+    (the whole graph: at set-up)."""
     from scipy.sparse.csgraph import connected_components
 
     n = packing.n_particles
@@ -64,36 +68,26 @@ def detached(packing, damage, constrained):
     return np.flatnonzero(~anchored[label])
 
 
-def _neighbourhood(packing, intact, around, hops):
-    adjacency = _adjacency(packing.n_particles, packing.contacts[intact])
-    region = np.zeros(packing.n_particles, bool)
-    region[around] = True
-    frontier = region.copy()
-    for _ in range(hops):
-        reached = (adjacency @ frontier.astype(float)) > 0
-        frontier = reached & ~region
-        region |= reached
-    return np.flatnonzero(region)
+def _local(dofs, full):
+    """Positions of dofs ``full`` in the sorted ``dofs``, -1 for those not there."""
+    at = np.minimum(np.searchsorted(dofs, full), max(len(dofs) - 1, 0))
+    return np.where(dofs[at] == full, at, -1) if len(dofs) else np.full(full.shape, -1)
 
 
-def hinged_modes(packing, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
+def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
     """Dofs (3 p + k, k = 0 u_x, 1 u_y, 2 theta) to fix that remove the zero-energy modes
-    local to the ``hops``-bond neighbourhood of discs ``around``; ``fixed_dofs`` are already
-    held. ``load`` is the (3 n,) load in the stiffness's dofs."""
+    local to the ``hops``-bond neighbourhood of discs ``around`` (``graph``: the packing's
+    BondGraph); ``fixed_dofs`` are already held. ``load`` is the (3 n,) load in the
+    stiffness's dofs."""
     damage = np.asarray(damage, float)
-    intact = damage < 1.0
-    region = _neighbourhood(packing, intact, np.asarray(around, np.int64), hops)
-    local = np.full(3 * packing.n_particles, -1, np.int64)
+    region = neighbourhood(graph, damage, np.asarray(around, np.int64), hops)
     dofs = (3 * region[:, None] + np.arange(3)).ravel()
-    free = np.ones(3 * packing.n_particles, bool)
-    free[np.asarray(fixed_dofs, np.int64)] = False
-    dofs = dofs[free[dofs]]
-    local[dofs] = np.arange(len(dofs))
-    touching = np.flatnonzero(intact & np.isin(packing.contacts, region).any(axis=1))
-    rows, cols, vals = stiffness_triplets(packing.contacts[touching], packing.normals[touching],
-                                          packing.arms[touching], packing.radii, kn[touching],
-                                          ks[touching], damage[touching])
-    rows, cols = local[rows], local[cols]
+    dofs = dofs[~np.isin(dofs, fixed_dofs)]
+    bonds = touching(graph, damage, region)
+    rows, cols, vals = stiffness_triplets(packing.contacts[bonds], packing.normals[bonds],
+                                          packing.arms[bonds], packing.radii, kn[bonds],
+                                          ks[bonds], damage[bonds])
+    rows, cols = _local(dofs, rows), _local(dofs, cols)
     keep = (rows >= 0) & (cols >= 0)
     k = np.zeros((len(dofs), len(dofs)))
     np.add.at(k, (rows[keep], cols[keep]), vals[keep])
@@ -110,13 +104,19 @@ def hinged_modes(packing, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
     return np.sort(dofs[order][pivots[:modes.shape[1]]])
 
 
-def free_body_dofs(packing, kn, ks, damage, fixed_dofs, broken, load):
+def free_body_dofs(packing, graph, kn, ks, damage, fixed_dofs, broken, load, everywhere):
     """Dofs (3 p + k) to fix, beyond ``fixed_dofs``, that remove the free bodies the
     ``broken`` contacts leave: every dof of a detached body, and the pivots of the hinged
     clusters around each broken contact in turn, the pins found so far held (module
-    docstring). ``load``: (3 n,) in the stiffness's dofs."""
+    docstring). ``graph``: the packing's BondGraph; ``load``: (3 n,) in the stiffness's dofs.
+    ``everywhere``: detached bodies are searched in the whole graph (at set-up), else only
+    those ``broken`` (newly, all else held) cut off."""
     fixed_dofs = np.asarray(fixed_dofs, np.int64)
-    loose = detached(packing, damage, np.unique(fixed_dofs // 3))
+    constrained = np.unique(fixed_dofs // 3)
+    if everywhere:
+        loose = detached(packing, damage, constrained)
+    else:
+        loose = detached_near(graph, damage, set(constrained.tolist()), broken)
     body = np.setdiff1d((3 * loose[:, None] + np.arange(3)).ravel(), fixed_dofs)
     if len(body):
         _check_unloaded(load, body, np.eye(len(body)), "a detached part")
@@ -124,5 +124,6 @@ def free_body_dofs(packing, kn, ks, damage, fixed_dofs, broken, load):
     for c in np.asarray(broken, np.int64):
         around = np.setdiff1d(packing.contacts[c], loose)
         if len(around):
-            held = np.union1d(held, hinged_modes(packing, kn, ks, damage, held, around, load))
+            held = np.union1d(held, hinged_modes(packing, graph, kn, ks, damage, held, around,
+                                                 load))
     return np.setdiff1d(held, fixed_dofs)

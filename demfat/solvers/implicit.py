@@ -31,6 +31,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from demfat._jit import start_up
+from demfat.bond_graph import bond_graph
 from demfat.contact import contact_b_vectors, stiffness_triplets
 from demfat.errors import OutOfMemory, SingularStiffness
 from demfat.interrupt import Background
@@ -114,9 +115,10 @@ class ImplicitSolver:
         self._load = np.asarray(load, float).ravel() * self._scale  # moments M -> M / r
         self._measure = np.asarray(measure, float).ravel() * self._scale
         self._held = np.unique(3 * constraints[:, 0] + constraints[:, 1])  # the specimen's
+        self._graph = bond_graph(packing.contacts, n_p)
         damage = np.array(damage, float)
         broken = np.flatnonzero(damage >= 1.0)
-        self._pins = self._free_bodies(damage, self._held, broken)
+        self._pins = self._free_bodies(damage, self._held, broken, everywhere=True)
         self._factorise(damage)
 
     @property
@@ -124,29 +126,30 @@ class ImplicitSolver:
         """(k, 2) (particle, dof) pairs the solver fixed to remove free bodies."""
         return np.column_stack([self._pins // 3, self._pins % 3])
 
-    def _free_bodies(self, damage, held, broken):
+    def _free_bodies(self, damage, held, broken, everywhere):
         """Dofs to fix, beyond ``held``, for the free bodies the ``broken`` contacts leave
-        (demfat.mechanisms); while pins are held, every broken bond is one they may rest
-        on (``_pin_bonds``)."""
+        (demfat.mechanisms; ``everywhere``: detached bodies searched in the whole packing, else
+        only those the ``broken`` contacts, newly broken, cut off); while pins are held, every
+        broken bond is one they may rest on (``_pin_bonds``)."""
         from demfat.mechanisms import free_body_dofs
 
         if not len(broken):
             return np.zeros(0, np.int64)
-        return free_body_dofs(self._packing, self._kn, self._ks, damage, held, broken,
-                              self._load)
+        return free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,
+                              broken, self._load, everywhere)
 
     def _check_free_bodies(self, contacts, before):
         """After ``set_damage``: new free bodies where ``contacts`` reached D = 1, or pins that
         no longer hold where a bond they may rest on healed; refactorise if the pins change."""
         d = self._d
         if (self._pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
-            pins = self._free_bodies(d, self._held, np.flatnonzero(d >= 1.0))
+            pins = self._free_bodies(d, self._held, np.flatnonzero(d >= 1.0), everywhere=True)
         else:
             new = contacts[(d[contacts] >= 1.0) & (before < 1.0)]
             if not len(new):
                 return
             pins = np.union1d(self._pins, self._free_bodies(
-                d, np.union1d(self._held, self._pins), new))
+                d, np.union1d(self._held, self._pins), new, everywhere=False))
         if not np.array_equal(pins, self._pins):
             self._pins = pins
             self._factorise(d.copy())
