@@ -35,6 +35,9 @@ HOPS = 4
 #: Eigenvalue of the neighbourhood's stiffness, relative to its largest, below which a mode
 #: counts as zero-energy (round-off of the dense eigensolver is ~1e-16).
 NULL_TOL = 1e-10
+#: Factor over NULL_TOL by which the Cholesky bound must clear it for a neighbourhood to be
+#: taken as free of null modes without the eigensolver: well above its round-off (~1e-16).
+CERTAIN = 10.0
 #: Load on a mode, relative to the largest load on any disc, above which it is loaded.
 LOAD_TOL = 1e-9
 
@@ -74,6 +77,23 @@ def _local(dofs, full):
     return np.where(dofs[at] == full, at, -1) if len(dofs) else np.full(full.shape, -1)
 
 
+def _no_null_space(k):
+    """True if every eigenvalue of the symmetric k is above CERTAIN NULL_TOL lambda_max, by
+    bounds a Cholesky factor k = L L^T gives at a fraction of the cost of the eigenvalues:
+    lambda_min = 1 / ||L^-1||_2^2 >= 1 / ||L^-1||_F^2 and lambda_max <= ||k||_F (Golub &
+    Van Loan, Matrix Computations, 4th ed., Sec. 2.3.2 and 4.2). False if k is not positive
+    definite or the bound does not decide."""
+    from scipy.linalg import LinAlgError, cholesky
+    from scipy.linalg.lapack import dtrtri
+
+    try:
+        factor = cholesky(k, lower=True, check_finite=False)
+    except LinAlgError:
+        return False
+    inverse, info = dtrtri(factor, lower=1)
+    return not info and 1.0 / (inverse ** 2).sum() > CERTAIN * NULL_TOL * np.linalg.norm(k)
+
+
 def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
     """Dofs (3 p + k, k = 0 u_x, 1 u_y, 2 theta) to fix that remove the zero-energy modes
     local to the ``hops``-bond neighbourhood of discs ``around`` (``graph``: the packing's
@@ -91,6 +111,8 @@ def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=
     keep = (rows >= 0) & (cols >= 0)
     k = np.zeros((len(dofs), len(dofs)))
     np.add.at(k, (rows[keep], cols[keep]), vals[keep])
+    if not len(dofs) or _no_null_space(k):
+        return np.zeros(0, np.int64)
     values, vectors = np.linalg.eigh(k)
     modes = vectors[:, values < NULL_TOL * max(values.max(), 1e-300)]
     if not modes.shape[1]:
