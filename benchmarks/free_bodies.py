@@ -4,7 +4,8 @@ implicit solver calls it when a bond reaches D = 1), against the packing's size.
 The paper's plate (2b = 100 mm, h = 160 mm, a0 = 12 mm) on square lattices of diameters
 ``--diameters`` (mm): the ``--bonds`` bonds of the crack plane ahead of the left crack are
 broken one after another, and the search for what each newly broken bond leaves is timed
-(time.perf_counter around the call, median over the bonds). With ``--baseline DIR`` (a source
+(time.process_time around the call, CPU seconds of this one-thread process: steadier than
+wall time on a loaded machine; median over the bonds). With ``--baseline DIR`` (a source
 tree of demfat, e.g. `git archive` of another branch) its mechanisms.free_body_dofs is timed on
 the same states, interleaved call by call, and the pins of the two compared.
 
@@ -48,20 +49,20 @@ def measure(d_mm, n_bonds, old):
     load = sp.load.ravel() * np.column_stack([np.ones(pk.n_particles), np.ones(pk.n_particles),
                                               1.0 / pk.radii]).ravel()  # moments M -> M / r
     held = np.unique(3 * sp.constraints[:, 0] + sp.constraints[:, 1])
-    start = time.perf_counter()
+    start = time.process_time()
     graph = bond_graph(pk.contacts, pk.n_particles)
-    build = time.perf_counter() - start
+    build = time.process_time() - start
     damage = sp.damage0.copy()
     new_t, old_t, same = [], [], True
     for c in crack_plane_bonds(sp, n_bonds):
         damage[c] = 1.0
-        start = time.perf_counter()
+        start = time.process_time()
         pins = free_body_dofs(pk, graph, sp.kn, sp.ks, damage, held, [c], load, False)
-        new_t.append(time.perf_counter() - start)
+        new_t.append(time.process_time() - start)
         if old is not None:
-            start = time.perf_counter()
+            start = time.process_time()
             ref = old(pk, sp.kn, sp.ks, damage, held, [c], load)
-            old_t.append(time.perf_counter() - start)
+            old_t.append(time.process_time() - start)
             same &= np.array_equal(pins, ref)
     row = (f"d = {d_mm:g} mm, {pk.n_particles:8,} particles: graph built once in "
            f"{1e3 * build:6.1f} ms; per broken bond {1e3 * statistics.median(new_t):6.2f} ms")

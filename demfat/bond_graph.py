@@ -50,17 +50,23 @@ def _rows(graph, discs):
     return graph.neighbours[index], graph.bonds[index]
 
 
+def _intact_neighbours(graph, damage, p, pending=()):
+    """(particle, contact) of particle p's bonds intact (D < 1) or ``pending``."""
+    lo, hi = graph.indptr[p], graph.indptr[p + 1]
+    return [(q, c) for q, c in zip(graph.neighbours[lo:hi].tolist(),
+                                   graph.bonds[lo:hi].tolist())
+            if damage[c] < 1.0 or c in pending]
+
+
 def neighbourhood(graph, damage, around, hops):
     """Sorted particles within ``hops`` intact bonds of particles ``around``."""
-    region = np.unique(around)
-    frontier = region
+    region = set(np.asarray(around).tolist())
+    frontier = list(region)
     for _ in range(hops):
-        neighbours, bonds = _rows(graph, frontier)
-        frontier = np.setdiff1d(neighbours[damage[bonds] < 1.0], region)
-        if not len(frontier):
-            break
-        region = np.union1d(region, frontier)
-    return region
+        reached = {q for p in frontier for q, _ in _intact_neighbours(graph, damage, p)}
+        frontier = list(reached - region)
+        region |= reached
+    return np.array(sorted(region), np.int64)
 
 
 def touching(graph, damage, discs):
@@ -79,10 +85,8 @@ def _grow(graph, damage, pending, start, other, constrained, limit):
     seen = {start}
     queue = deque(seen)
     while queue:
-        p = queue.popleft()
-        lo, hi = graph.indptr[p], graph.indptr[p + 1]
-        for q, c in zip(graph.neighbours[lo:hi].tolist(), graph.bonds[lo:hi].tolist()):
-            if q in seen or not (damage[c] < 1.0 or c in pending):
+        for q, _ in _intact_neighbours(graph, damage, queue.popleft(), pending):
+            if q in seen:
                 continue
             if q == other:
                 return None, "joined"

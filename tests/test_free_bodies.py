@@ -9,8 +9,10 @@ of the largest disc load; the tolerances are three times that.
 import numpy as np
 import pytest
 
+from demfat.bond_graph import LIMIT, bond_graph, detached_near
 from demfat.calibration import parallel_bond
 from demfat.errors import SingularStiffness
+from demfat.mechanisms import detached
 from demfat.random_packing import random_packing
 from demfat.solvers.implicit import ImplicitSolver
 from demfat.specimen import outline, tension
@@ -99,3 +101,66 @@ def test_a_loaded_disc_cut_loose_is_a_singular_stiffness(plate_factory):
     solver = ImplicitSolver.for_specimen(sp)
     with pytest.raises(SingularStiffness, match="carrying load"):
         solver.set_damage(bonds_of(sp.packing, [top]), 1.0)
+
+
+@pytest.fixture(scope="module")
+def plate_cut_in_two():
+    """A 50 x 100 disc square plate in tension (constraints at the bottom corners), every bond
+    of its crack plane broken: the 2,500 discs above the plane, loaded, are cut off."""
+    from demfat.specimen import square_plate
+
+    sp = square_plate(0.1, 0.2, 1.0, 2e-3, 0.012, 1e6, 1e10, 1e10)
+    points = sp.packing.contact_points
+    y = np.median(points[sp.damage0 >= 1.0, 1])
+    plane = np.flatnonzero(np.abs(points[:, 1] - y) < 1e-9)
+    return sp, plane, np.flatnonzero(sp.packing.positions[:, 1] > y)
+
+
+def test_the_search_from_broken_bonds_finds_a_part_up_to_its_limit(plate_cut_in_two):
+    """The part cut off is the set of discs above the plane (geometry) when the limit exceeds
+    its size, and is taken as attached when it does not."""
+    sp, plane, above = plate_cut_in_two
+    damage = sp.damage0.copy()
+    damage[plane] = 1.0
+    graph = bond_graph(sp.packing.contacts, sp.packing.n_particles)
+    constrained = set(sp.constraints[:, 0].tolist())
+    assert len(above) > LIMIT
+    found = detached_near(graph, damage, constrained, plane, limit=len(above) + 1)
+    assert np.array_equal(found, above)
+    assert not len(detached_near(graph, damage, constrained, plane))
+
+
+def test_a_specimen_come_apart_beyond_the_limit_ends_in_one_line_error(plate_cut_in_two):
+    """The crack plane's ligament broken at once: the loaded half, larger than the search's
+    limit, is not pinned, and the equilibrium is refused as a singular stiffness."""
+    sp, plane, _ = plate_cut_in_two
+    solver = ImplicitSolver.for_specimen(sp)
+    with pytest.raises(SingularStiffness, match="singular: part of the specimen is free") as exc:
+        solver.set_damage(plane[sp.damage0[plane] < 1.0], 1.0)
+        assert not len(solver.pinned)
+        solver.commit()
+    assert "\n" not in str(exc.value)
+
+
+def test_the_search_from_broken_bonds_agrees_with_the_components_of_the_whole_graph(
+        random_plate):
+    """Bonds of the random plate broken in random groups of 1-3: after each group, the discs
+    the local search cuts off are those of the components of the whole intact graph
+    (scipy.sparse.csgraph) that hold no constrained particle, the parts found before counted
+    as constrained (pinned)."""
+    sp, _ = random_plate
+    pk = sp.packing
+    graph = bond_graph(pk.contacts, pk.n_particles)
+    rng = np.random.default_rng(7)
+    order = rng.permutation(np.flatnonzero(sp.damage0 < 1.0))[:pk.n_contacts // 2]
+    damage = sp.damage0.copy()
+    constrained = set(sp.constraints[:, 0].tolist())
+    constrained |= set(detached(pk, damage, np.array(sorted(constrained))).tolist())
+    found = 0
+    for group in np.split(order, np.cumsum(rng.integers(1, 4, len(order)))):
+        damage[group] = 1.0
+        local = detached_near(graph, damage, constrained, group)
+        assert np.array_equal(local, detached(pk, damage, np.array(sorted(constrained))))
+        constrained |= set(local.tolist())
+        found += len(local)
+    assert found > 20
