@@ -1,4 +1,4 @@
-"""Shared helpers: paths, the plate of the paper, running the CLI in a real process."""
+"""Shared helpers: paths, the plate of the paper, running the CLI."""
 
 import subprocess
 import sys
@@ -16,10 +16,41 @@ PLATE = dict(width=0.1, height=0.16, thickness=1.0, crack_length=0.012, sigma=1e
 E = 10e9
 
 
-def run_cli(*args, cwd=None, timeout=300):
-    """Run `python -m demfat ARGS` in a new process; returns CompletedProcess (text)."""
-    return subprocess.run([sys.executable, "-m", "demfat", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
+#: Commands run in a new process even when ``process=False``: they start worker processes
+#: or clusters of their own.
+OWN_PROCESS = {"sweep", "reproduce"}
+
+
+def run_cli(*args, cwd=None, timeout=300, process=False):
+    """`demfat ARGS`; returns CompletedProcess (text). With ``process`` (and for the commands
+    of OWN_PROCESS) in a new `python -m demfat` process; otherwise the same entry point is
+    called in this process with its streams captured, which saves the interpreter start and
+    the imports (about 1 s a call). An exception that escapes the command propagates."""
+    args = [str(a) for a in args]
+    if process or (args and args[0] in OWN_PROCESS):
+        return subprocess.run([sys.executable, "-m", "demfat", *args], cwd=cwd,
+                              capture_output=True, text=True, timeout=timeout)
+    import contextlib
+    import io
+
+    from demfat import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.ExitStack() as stack:
+        if cwd is not None:
+            stack.enter_context(contextlib.chdir(cwd))
+        stack.enter_context(contextlib.redirect_stdout(out))
+        stack.enter_context(contextlib.redirect_stderr(err))
+        try:
+            cli.app(args=args, prog_name="demfat", standalone_mode=True)
+            code = 0
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except cli.InputError as exc:  # as cli.main does outside a command
+            print(f"error: {exc}", file=sys.stderr)
+            code = 2
+    return subprocess.CompletedProcess(["demfat", *args], code, out.getvalue(),
+                                       err.getvalue())
 
 
 def one_line_error(proc, *needles):

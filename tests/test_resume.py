@@ -130,7 +130,7 @@ def test_sigint_then_resume(tmp_path):
     """A real SIGINT to `demfat run` mid-loop: exit 130, status interrupted; `--resume`
     completes it with the uninterrupted run's history."""
     case = smoke(tmp_path, fatigue={"scheme": "paper", "step_control": "fixed",
-                                    "dD_max": 2e-4})
+                                    "dD_max": 1e-4})
     run_case(load_case(case), tmp_path / "full.h5")
     out = tmp_path / "part.h5"
     proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", case, "-o", out, "-q"],
@@ -141,7 +141,7 @@ def test_sigint_then_resume(tmp_path):
                       if p.stat().st_size):
             assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
             time.sleep(0.01)
-        time.sleep(0.2)  # into the loop (about 1 s on an idle machine)
+        time.sleep(0.05)  # into the loop (about 2 s on an idle machine)
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
     finally:
