@@ -130,9 +130,16 @@ def _client(scheduler, workers):
             raise InputError(f"--scheduler {scheduler}: no worker has joined this scheduler "
                              "(start one with `dask worker`); nothing written") from None
         return client, None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, dashboard_address=None,
-                           silence_logs=logging.CRITICAL)
+    import dask
+
+    # The nanny sets MALLOC_TRIM_THRESHOLD_ = 65536 in its workers by default: glibc then hands
+    # freed memory back to the system at once and faults it in again at the next allocation,
+    # which made a random-plate run 18 % slower (2.8 s of system time instead of 1.1 s).
+    # None unsets it (distributed.nanny._get_env_variables); the BLAS thread counts stay 1.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=None,
+                               silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
