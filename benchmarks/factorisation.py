@@ -34,7 +34,7 @@ def one(d_mm, variant):
     from demfat._jit import start_up
     from demfat.linalg import reach
     from demfat.solvers import factor as factor_module
-    from demfat.solvers import implicit
+    from demfat.solvers import implicit, reference
     from demfat.specimen import plate
 
     got = {}
@@ -53,10 +53,10 @@ def one(d_mm, variant):
     if variant == "cholmod-getfactor":
         factor_module._supernodes = lambda factor, n: None
     factor_module.DISSECTION_MIN = 0
-    implicit.SparseFactor = Timed
+    reference.SparseFactor = Timed
     start_up()  # numba's one-time cost, paid here rather than beside the factorisation
     specimen = plate(0.1, 0.16, 1.0, d_mm * 1e-3, 0.012, 1e6, 1e10, 1e10)
-    factor = implicit.ImplicitSolver.for_specimen(specimen)._k0
+    factor = implicit.ImplicitSolver.for_specimen(specimen)._ref.k0
     n = len(factor._udiag)
     column = np.diff(factor._l[0])
     mark, found = np.zeros(n, np.bool_), np.empty(n, np.int64)

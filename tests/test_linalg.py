@@ -6,7 +6,8 @@ import scipy.sparse as sp
 
 from conftest import crack_line
 from demfat.linalg import elimination_tree, sparse_triangular_solve
-from demfat.solvers.implicit import ImplicitSolver, SparseFactor
+from demfat.solvers.factor import SparseFactor
+from demfat.solvers.implicit import ImplicitSolver
 
 
 def _cholesky_pattern(rng, n, density):
@@ -54,23 +55,23 @@ def test_bilinear_forms_of_contact_vectors(plate_factory, monkeypatch, backend, 
     sp_ = plate_factory(4e-3)
     monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
-    factor = solver._k0
+    factor = solver._ref.k0
     assert isinstance(factor, SparseFactor) and factor._symmetric
     factor._symmetric = symmetric
     ids = np.array([sp_.tips[0], sp_.tips[1], 5, 900])
     vectors = []
     for c in ids:
-        dofs, bn, bs = solver._rows([c])
+        dofs, bn, bs = solver._ref.rows([c])
         keep = (bn[0] != 0) | (bs[0] != 0)
         pair = factor.split(dofs[0][keep], np.column_stack([bn[0][keep], bs[0][keep]]))
         for coef, vw in zip((bn[0], bs[0]), pair):
-            dense = np.zeros(solver._n)
+            dense = np.zeros(solver._ref.n)
             np.add.at(dense, dofs[0][keep], coef[keep])
             vectors.append((dense, vw))
     for du, (_, wu) in vectors:
         for dv, (vv, _) in vectors:
             exact = du @ factor.solve(dv)
-            w_dense = np.zeros(solver._n)
+            w_dense = np.zeros(solver._ref.n)
             w_dense[wu[0]] = wu[1]
             assert abs(w_dense[vv[0]] @ vv[1] - exact) <= 1e-12 * abs(exact) + 1e-24
 
@@ -87,8 +88,8 @@ def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, sym
     sp_ = plate_factory(4e-3)
     monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
-    assert solver._k0.backend_used == backend
-    solver._k0._symmetric = symmetric
+    assert solver._ref.k0.backend_used == backend
+    solver._ref.k0._symmetric = symmetric
     line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
     solver.set_damage(line[:, 3], 1.0)
     solver.commit()
@@ -101,7 +102,7 @@ def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, sym
                                           sp_.ks, solver.damage())
     n3 = 3 * p.n_particles
     k = sp.csc_matrix((vals, (rows, cols)), shape=(n3, n3))
-    free = solver._free
+    free = solver._ref.free
     scale = solver._scale
     x = np.zeros(n3)
     x[free] = spla.spsolve(k[free][:, free], solver._load[free])
@@ -149,7 +150,7 @@ def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory
     the default factorisation (cvxopt is a dependency)."""
     sp_ = plate_factory(4e-3)
     solver = ImplicitSolver.for_specimen(sp_)
-    factor = solver._k0
+    factor = solver._ref.k0
     assert factor.backend_used == "cholmod" and factor._symmetric
     indptr, indices, data = factor._l
     assert indices.dtype == np.int32 and np.all(data != 0.0)
@@ -173,7 +174,7 @@ def test_cholmod_factor_is_the_unit_ldlt_of_the_permuted_stiffness(plate_factory
 
     rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
                                           sp_.ks, sp_.damage0)
-    reduced = solver._reduced
+    reduced = solver._ref.reduced
     rows, cols = reduced[rows], reduced[cols]
     keep = (rows < n) & (cols < n)
     k0 = sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
@@ -192,10 +193,10 @@ def test_supernodes_read_in_place_equal_getfactor(plate_factory, monkeypatch):
     from demfat.solvers import factor as factor_module
 
     sp_ = plate_factory(4e-3)
-    in_place = ImplicitSolver.for_specimen(sp_)._k0
+    in_place = ImplicitSolver.for_specimen(sp_)._ref.k0
     monkeypatch.setattr(factor_module, "_direct_factor", lambda k0, order: None)
     monkeypatch.setattr(factor_module, "_supernodes", lambda factor, n: None)
-    copied = ImplicitSolver.for_specimen(sp_)._k0
+    copied = ImplicitSolver.for_specimen(sp_)._ref.k0
     assert np.array_equal(in_place._perm_r, copied._perm_r)
     for a, b in zip(in_place._l, copied._l):
         assert np.array_equal(a, b)
@@ -223,7 +224,7 @@ def test_direct_cholmod_is_cvxopts_bit_for_bit(plate_factory, monkeypatch, given
     first solve, bit for bit; with an order offered too (CHOLMOD keeps its own or the given
     one by the same rule)."""
     solver = ImplicitSolver.for_specimen(plate_factory(4e-3))
-    k0 = solver._k0
+    k0 = solver._ref.k0
     stiffness = _reduced_stiffness_of(solver)
     order = np.random.default_rng(1).permutation(stiffness.shape[0]) if given_order else None
     direct, through_cvxopt = _factor_pair(stiffness, monkeypatch, order)
@@ -265,16 +266,16 @@ def test_direct_cholmod_falls_back_to_cvxopt_on_an_unexpected_layout(plate_facto
     from demfat.solvers.cholmod_lib import DirectFactor
 
     monkeypatch.setitem(cholmod_lib.DEFAULTS, "maxrank", 4)
-    factor = ImplicitSolver.for_specimen(plate_factory(4e-3))._k0
+    factor = ImplicitSolver.for_specimen(plate_factory(4e-3))._ref.k0
     assert factor.backend_used == "cholmod" and not isinstance(factor._cholmod, DirectFactor)
 
 
 def _reduced_stiffness_of(solver):
     """K0 of ``solver`` on its free dofs (CSC), assembled again."""
-    from demfat.solvers.implicit import _reduced_stiffness
+    from demfat.solvers.reference import _reduced_stiffness
 
-    return _reduced_stiffness(solver._packing, solver._kn, solver._ks, solver._d0,
-                              solver._reduced, solver._n)
+    ref = solver._ref
+    return _reduced_stiffness(ref.packing, ref.kn, ref.ks, ref.d0, ref.reduced, ref.n)
 
 
 def test_nested_dissection_order_changes_nothing_but_the_factor(plate_factory, monkeypatch):

@@ -163,7 +163,7 @@ def test_singular_stiffness_marks_the_result_failed(tmp_path, monkeypatch):
 def test_factorisation_out_of_memory_is_one_line_exit_1(tmp_path, monkeypatch):
     """SuperLU's MemoryError: one line naming the memory, exit 1; a run that fails in its
     set-up writes no result."""
-    from demfat.solvers import implicit
+    from demfat.solvers.factor import SparseFactor
 
     def no_memory(self, k0, order=None):
         raise MemoryError
@@ -172,7 +172,7 @@ def test_factorisation_out_of_memory_is_one_line_exit_1(tmp_path, monkeypatch):
 
     from demfat.cli import app
 
-    monkeypatch.setattr(implicit.SparseFactor, "__init__", no_memory)
+    monkeypatch.setattr(SparseFactor, "__init__", no_memory)
     out = tmp_path / "oom.h5"
     result = CliRunner().invoke(app, ["run", str(CASES / "smoke.toml"), "-o", str(out), "-q"])
     assert result.exit_code == 1, result.output

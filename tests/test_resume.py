@@ -273,8 +273,9 @@ def test_implicit_solver_restored_bit_for_bit(tmp_path):
     solver.set_damage(sp.tips, 0.1)
     restored = ImplicitSolver.for_specimen(sp)
     restored.restore(solver.checkpoint())
-    for name in ("_g0", "_hb", "_hx", "_rb", "_base_w", "_d", "_d_base"):
-        assert np.array_equal(getattr(solver, name), getattr(restored, name)), name
+    for name in ("g0", "hb", "hx", "rb", "w", "damage"):
+        assert np.array_equal(getattr(solver._base, name), getattr(restored._base, name)), name
+    assert np.array_equal(solver._d, restored._d)
     query = np.concatenate([ids[[2, 10]], sp.tips])
     assert restored.delta_bar() == solver.delta_bar()
     for x, y in zip(solver.contact_displacements(query), restored.contact_displacements(query)):
@@ -283,4 +284,4 @@ def test_implicit_solver_restored_bit_for_bit(tmp_path):
     for c in ids:
         one_by_one.set_damage([c], 0.5)
         one_by_one.commit()
-    assert not np.array_equal(one_by_one._g0, solver._g0)
+    assert not np.array_equal(one_by_one._base.g0, solver._base.g0)

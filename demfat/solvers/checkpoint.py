@@ -1,0 +1,29 @@
+"""What the implicit solver carries between steps, as arrays (docs/results.md, /state), and the
+rebuild of its low-rank base from them for ``--resume``."""
+
+import numpy as np
+
+
+def checkpoint(damage, base, active):
+    """The damage, the committed damage, the base's contacts in the batches they entered and
+    the ``active`` contacts in their order."""
+    return dict(damage=damage.copy(), damage_base=base.damage.copy(),
+                base_ids=np.array(base.ids, np.int64),
+                base_batches=np.array(base.batches, np.int64),
+                active=np.fromiter(active, np.int64, len(active)))
+
+
+def rebuild_base(base, update, state):
+    """Fill an empty ``base`` from a ``checkpoint``: each batch enters it as it did (through
+    the active ``update``), so G0 is that of the run that was checkpointed, bit for bit; the
+    committed damage is the checkpoint's (the base is then to be factorised)."""
+    if base.ids:
+        raise ValueError("restore needs a solver with nothing committed")
+    ids, start = np.asarray(state["base_ids"], np.int64).tolist(), 0
+    for size in np.asarray(state["base_batches"], np.int64).tolist():
+        batch = ids[start:start + size]
+        start += size
+        update.reset(dict.fromkeys(batch))
+        update.prepare()
+        base.extend(batch, range(size), update)
+    base.damage = np.array(state["damage_base"], float)

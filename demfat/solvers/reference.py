@@ -1,0 +1,130 @@
+"""The implicit solver's reference system: K0 = K(D0) on the free dofs, factorised once, and
+the contact vectors (columns of U) in those dofs.
+
+K(D) = sum_c (1 - D_c)(k_n bn bn^T + k_s bs bs^T) (CHOLMOD, or SuperLU where cvxopt is missing:
+``demfat.solvers.factor``); the low-rank updates (``demfat.solvers.low_rank``) are taken on it.
+Degrees of freedom are (u_x, u_y, phi = r theta) per particle, constrained ones removed.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from demfat._jit import start_up
+from demfat.contact import contact_b_vectors, stiffness_triplets
+from demfat.errors import OutOfMemory, SingularStiffness
+from demfat.interrupt import Background
+from demfat.solvers.factor import SparseFactor, nested_dissection
+
+#: Relative residual of the first solve above which K0 is taken as singular.
+RESIDUAL_MAX = 1e-6
+
+#: Contacts assembled at a time: the triplets (36 per contact, 24 bytes each) of one chunk
+#: stay small against the assembled matrix.
+ASSEMBLY_CHUNK = 65_536
+
+
+def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
+    """K(damage) on the free dofs (CSC, n x n; ``reduced`` maps a full dof to its free one,
+    n for a constrained one), summed chunk by chunk of contacts so that the triplets never
+    exist for all contacts at once."""
+    k = sp.csc_matrix((n, n))
+    for start in range(0, packing.n_contacts, ASSEMBLY_CHUNK):
+        part = slice(start, start + ASSEMBLY_CHUNK)
+        rows, cols, vals = stiffness_triplets(packing.contacts[part], packing.normals[part],
+                                              packing.arms[part], packing.radii, kn[part],
+                                              ks[part], damage[part])
+        rows, cols = reduced[rows], reduced[cols]
+        keep = (rows < n) & (cols < n)  # constrained dofs map to n
+        k = k + sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
+    return k
+
+
+class Reference:
+    """K0 = K(damage) with the dofs ``fixed`` (a full-dof mask) removed, its factorisation,
+    x0 = K0^-1 f and yg = K0^-1 g (``load``, ``measure``: generalised, full dofs)."""
+
+    def __init__(self, packing, kn, ks, load, measure, fixed, damage):
+        self.packing, self.kn, self.ks = packing, kn, ks
+        n_p = packing.n_particles
+        self.free = np.flatnonzero(~fixed)
+        n = len(self.free)
+        self.n = n
+        self.reduced = np.full(3 * n_p + 1, n, np.int64)  # full dof -> reduced (n = fixed)
+        self.reduced[self.free] = np.arange(n)
+        self.f = load[self.free]
+        self.g = measure[self.free]
+        self.d0 = np.array(damage, float)
+        k0 = _reduced_stiffness(packing, kn, ks, self.d0, self.reduced, n)
+        order = nested_dissection(n_p, packing.contacts)
+        if order is not None:  # particles to reduced dofs, constrained ones dropped
+            order = self.reduced[3 * order[:, None] + np.arange(3)].ravel()
+            order = order[order < n]
+        # SuperLU releases the GIL: it factorises on a second core while this thread does
+        # numba's one-time start-up, which the kernels used next would otherwise pay.
+        # A daemon thread (demfat.interrupt): an abandoned factorisation never holds up exit.
+        factor = Background(SparseFactor, k0, order, name="demfat-factorisation")
+        start_up()
+        try:
+            self.k0 = factor.result()
+        except RuntimeError as exc:
+            raise SingularStiffness("stiffness matrix is singular at the initial damage "
+                                    f"({exc})")
+        except MemoryError:
+            raise OutOfMemory(f"the sparse factorisation of the stiffness ({n:,} degrees "
+                              "of freedom) does not fit in this machine's memory; use a "
+                              "larger [packing] diameter") from None
+        fg = self.k0.solve(np.column_stack([self.f, self.g]))
+        x0, self.yg = np.ascontiguousarray(fg[:, 0]), np.ascontiguousarray(fg[:, 1])
+        residual = np.linalg.norm(k0 @ x0 - self.f) / max(np.linalg.norm(self.f), 1e-300)
+        if not np.all(np.isfinite(fg)) or residual > RESIDUAL_MAX:
+            raise SingularStiffness("stiffness matrix is singular at the initial damage "
+                                    f"(relative residual {residual:.1e})")
+        del k0
+        self.x0 = x0
+        self.gx0 = float(self.g @ x0)
+        self._split: dict[int, tuple] = {}  # contact -> (Vn, Vs, Wn, Ws) sparse factors
+
+    # -- contact kinematics in reduced dofs -------------------------------------------------
+    def rows(self, ids):
+        """Reduced dofs and coefficients of contacts ``ids``; constrained dofs point at row 0
+        with a zero coefficient, so gathers need no padding."""
+        p = self.packing
+        dofs, bn, bs = contact_b_vectors(p.contacts, p.normals, p.arms, p.radii,
+                                         np.asarray(ids, np.int64))
+        dofs = self.reduced[dofs]
+        fixed = dofs == self.n
+        dofs[fixed] = 0
+        bn[fixed] = 0.0
+        bs[fixed] = 0.0
+        return dofs, bn, bs
+
+    def project(self, ids, y):
+        """U^T y for contacts ``ids``: rows (delta_n, delta_s) interleaved."""
+        dofs, bn, bs = self.rows(ids)
+        gathered = y[dofs]  # (k, 6)
+        out = np.empty(2 * len(ids))
+        out[0::2], out[1::2] = (bn * gathered).sum(1), (bs * gathered).sum(1)
+        return out
+
+    def apply(self, ids, r):
+        """U r for contacts ``ids`` (r interleaved n, s), a dense reduced vector."""
+        dofs, bn, bs = self.rows(ids)
+        v = np.zeros(self.n)
+        np.add.at(v, dofs.ravel(), (bn * r[0::2, None] + bs * r[1::2, None]).ravel())
+        return v
+
+    def factors(self, c):
+        """(Vn, Vs, Wn, Ws) of contact c, computed once."""
+        got = self._split.get(c)
+        if got is None:
+            dofs, bn, bs = self.rows([c])
+            keep = bn[0] != 0.0
+            keep |= bs[0] != 0.0
+            (vn, wn), (vs, ws) = self.k0.split(dofs[0][keep],
+                                               np.column_stack([bn[0][keep], bs[0][keep]]))
+            got = self._split[c] = (vn, vs, wn, ws)
+        return got
+
+    def vectors(self, contacts):
+        """The V factors (n, s) of ``contacts``, in order."""
+        return [f[i] for c in contacts for f in [self.factors(c)] for i in (0, 1)]
