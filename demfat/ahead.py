@@ -24,7 +24,7 @@ _process = None
 
 def _kernels():
     """(kernel, example arguments) with the types a run passes (tested against a run)."""
-    from demfat import contact, fatigue, linalg, stepping, tips
+    from demfat import compiled_steps, contact, fatigue, linalg, stepping, tips
 
     k = 2
     history = {name: np.zeros((1, k) if per_tip else 1,
@@ -32,7 +32,8 @@ def _kernels():
                for name, (per_tip, _, _) in fatigue.HISTORY.items()}
     vec, ints = np.zeros(k), np.zeros(k, np.int64)
     state, counters = np.zeros((tips.N_STATE, k)), np.zeros(2 + k)
-    rows = fatigue._rows(history), fatigue._tip_rows(history), history["tip_contact"]
+    rows = (compiled_steps.step_columns(history), compiled_steps.tip_columns(history),
+            history["tip_contact"])
     steps = (state, counters, ints, vec, vec, np.eye(2 * k), np.zeros(2 * k), np.zeros(2 * k),
              0.0, vec, vec, vec, np.zeros(12), *rows, 0, 0, 0.0, 0.0)
     row = (state, counters, vec, ints, 0.0, 0.0, 0.0, 0.0, *rows, 0)

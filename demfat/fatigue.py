@@ -10,11 +10,11 @@ Each tip holds its contact, damage D, sub-particle extension a_c and the last tw
 (g)     a new quasi-static solve gives the next (delta, F).
 
 The two schemes that integrate this are in ``demfat.schemes``; the paper scheme runs compiled
-between tip moves when the solver offers its tips' system (``demfat.stepping``, the same
-kernels). A contact starts (Sec. 3.2) by recording (delta_0, F_0) at D = 0, imposing D_1,
-solving and taking p from the two points and a_c1 from Eq. 12 (``tips.start_contacts``); a
-partial initial crack (the beam of Sec. 4.2) starts from its initial damage
-(``tips.init_partial``). When D reaches 1 the contact is broken, the crack gains the
+between tip moves when the solver offers its tips' system (``demfat.compiled_steps``, with
+``demfat.stepping``'s kernels). A contact starts (Sec. 3.2) by recording (delta_0, F_0) at
+D = 0, imposing D_1, solving and taking p from the two points and a_c1 from Eq. 12
+(``tips.start_contacts``); a partial initial crack (the beam of Sec. 4.2) starts from its
+initial damage (``tips.init_partial``). When D reaches 1 the contact is broken, the crack gains the
 contact's extension length l_c (its facet projected on the crack direction; d on the square
 lattice), and the next tip is the intact contact of largest tensile normal force within 4
 mean diameters of the old tip (``demfat.tipsearch``). The crack length of a tip is
@@ -30,17 +30,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from demfat import ahead, loopstate, schemes, stepping
+from demfat import loopstate, schemes, stepping
+from demfat.compiled_steps import (BREAK_TOLERANCE, compiled_steps, step_columns,
+                                   tip_columns)
 from demfat.crackfront import CrackFronts, initiate
 from demfat.blocks import Blocks, SpectrumStop
-from demfat.errors import SingularStiffness, SolverFailure
-from demfat.linalg import DET_MIN
+from demfat.errors import SolverFailure
 from demfat.schemes import FinalFracture
 from demfat.tips import TipState, init_partial, start_contacts
 from demfat.tipsearch import TipSearch
-
-#: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
-BREAK_TOLERANCE = 1e-9
 
 #: Datasets of the history, one row per step: name -> (per tip, units, description).
 HISTORY = {
@@ -183,11 +181,10 @@ class _Loop:
 
     def __init__(self, specimen, solver, settings, delta_bar_intact, on_progress,
                  should_stop=None, on_tip_move=None, on_state=None):
-        self.sp, self.solver, self.s = specimen, solver, settings
+        self.sp, self.solver, self.s, self.dbar0 = specimen, solver, settings, delta_bar_intact
         self.should_stop, self.on_progress = should_stop, on_progress
         self.on_tip_move, self.on_state = on_tip_move, on_state
         self.stop_requested, self.stop_after = False, None
-        self.dbar0 = delta_bar_intact
         self.t = TipState(specimen, settings.n_start)
         self.search = TipSearch(specimen, settings.tip_radius)
         self.fronts = CrackFronts(specimen, self.search)
@@ -204,7 +201,7 @@ class _Loop:
             h["block"][i], h["load_factor"][i] = self.blocks.row()
         return stepping.write_row(t.state, t.counters, t.base, t.tips, dn_step,
                                   self.solver.delta_bar(), self.dbar0, self.sp.ref_length,
-                                  _rows(h), _tip_rows(h), h["tip_contact"], i)
+                                  step_columns(h), tip_columns(h), h["tip_contact"], i)
 
     def start(self, history):
         """The initial crack: the first history row and the start of every tip's contact."""
@@ -227,7 +224,7 @@ class _Loop:
         compiled = s.scheme == "paper" and self.blocks is None
         while True:
             self.checkpoint(history)
-            event = self.compiled_steps(history) if compiled else None
+            event = compiled_steps(self, history) if compiled else None
             if event is None:  # no compiled path for this solver or state: one step here
                 event = self.python_step(history)
             if event == stepping.CONTINUE:
@@ -295,46 +292,6 @@ class _Loop:
             return event
         return stepping.TIP_BREAKS if any_end else stepping.CONTINUE
 
-    def compiled_steps(self, history):
-        """Paper-scheme steps in ``stepping.paper_steps`` until an event; None when the
-        solver offers no tip system in this state."""
-        t, s = self.t, self.s
-        system = self.solver.tip_system(t.tips)
-        if system is None:
-            return None
-        ga, ya, gza, gxb, d_base = system
-        params = np.array([self.sp.thickness, s.modulus, s.paris_c, s.paris_m, s.k_ref,
-                           s.dD_max, s.n_max, schemes.paper_rtol(s), self.sp.ref_length,
-                           self.dbar0, s.a_rel_max, float(s.max_steps)])
-        h = history.data
-        kn, ks = self.sp.kn[t.tips], self.sp.ks[t.tips]
-        ahead.wait()  # on a first run, these kernels compiled in a second process
-        event = stepping.CONTINUE
-        while event == stepping.CONTINUE and history.n < history.size:
-            stop = min(history.size, history.n + 2000)  # back here for progress and Ctrl-C
-            if self.stop_after is not None:
-                stop = min(stop, history.n + max(self.stop_after - t.steps, 1))
-            event, count = stepping.paper_steps(
-                t.state, t.counters, t.tips, t.ell, t.base, ga, ya, gza, gxb, d_base, kn, ks,
-                params, _rows(h), _tip_rows(h), h["tip_contact"], history.n, stop, DET_MIN,
-                BREAK_TOLERANCE)
-            history.n += count
-            if event in (stepping.UNSTABLE, stepping.SINGULAR):  # the last step's damage
-                self.solver.set_damage(t.tips, t.D)
-            if event == stepping.UNSTABLE:
-                raise FinalFracture(schemes.unstable_reason(t, self.solver, t.p, t.g))
-            if event == stepping.SINGULAR:
-                raise SingularStiffness("stiffness matrix became singular: part of the "
-                                        "specimen is free to move (tip update)")
-            self.after_step()
-            if self.stop_requested:
-                break  # to the loop's checkpoint, which stops
-        self.solver.set_damage(t.tips, t.D)
-        self.ends = t.D == 1.0  # only a contact broken in the last step has D = 1 here
-        if self.ends.any():
-            t.close(self.ends)
-        return event
-
     def advance_tips(self, ends):
         """Break the tip contacts that reached D = 1 and start the next ones."""
         start = time.perf_counter()
@@ -388,11 +345,3 @@ def _limit_reason(event, specimen, s):
     if event == stepping.N_MAX:
         return f"N reached N_max = {s.n_max:g}"
     return f"step count reached max_steps = {s.max_steps}"
-
-
-def _rows(h):
-    return tuple(h[k] for k in ("N", "dN", "a", "a_rel", "delta_bar", "delta_ratio"))
-
-
-def _tip_rows(h):
-    return tuple(h[k] for k in ("tip_a", "tip_D", "tip_a_c", "tip_p", "tip_G"))
