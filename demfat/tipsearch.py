@@ -37,7 +37,7 @@ class TipSearch:
         self.kn = specimen.kn
         pk = specimen.packing
         self.points = pk.contact_points
-        half = 0.5 * pk.facet_length[:, None] * np.stack([-pk.normals[:, 1], pk.normals[:, 0]], 1)
+        half = 0.5 * pk.facet_length[:, None] * pk.tangents
         self.facet_ends = np.stack([self.points - half, self.points + half], 1)  #: (m, 2, 2)
         self.centres = pk.positions[pk.contacts]  #: (m, 2, 2) centres of each contact's discs
         self.radius = radius * specimen.packing.mean_diameter * (1 + 1e-9)
