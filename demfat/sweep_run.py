@@ -3,7 +3,7 @@
 Each run is one task: the worker checks the case and calls ``demfat.simulation.run_case``,
 which writes ``DIR/runs/<name>-<digest>.h5`` through a temporary file and a rename, so a worker
 killed mid-run leaves only a ``.partial`` file and the scheduler gives the task to another
-worker. By default the runs go to an embedded LocalCluster (one process per core, one thread
+worker; once that run has written its result, the killed one's ``.partial`` is removed. By default the runs go to an embedded LocalCluster (one process per core, one thread
 each); ``scheduler = "tcp://HOST:PORT"`` sends them to a running cluster. A rerun skips every
 run whose result is complete and, with ``retry_failed``, runs the failed ones again.
 ``DIR/sweep.json`` records the base case and the failures that left no result file.
@@ -23,6 +23,7 @@ import numpy as np
 
 from demfat.case import SECTIONS
 from demfat.errors import InputError
+from demfat.files import result_lock
 from demfat.results import read_outline
 from demfat.sweep import Sweep
 
@@ -198,7 +199,24 @@ def _execute(client, sweep, out_dir, todo, failed, on_run):
         _write_manifest(sweep, out_dir, failed)
         if on_run is not None:
             on_run(run, dict(info, skipped=False))
+    for run in todo:
+        _drop_superseded(run.path)
     return n_failed
+
+
+def _drop_superseded(path: Path):
+    """Remove the ``.partial`` files that workers killed mid-run left beside ``path``, once the
+    run's task has ended with a result file that supersedes them (the scheduler gave the task
+    to another worker, which ran it from the start). Under the result's lock, so no writer is
+    alive; without a result file they are kept (what was computed, marked running)."""
+    if not path.exists():
+        return
+    try:
+        with result_lock(path):
+            for stale in path.parent.glob(f"{path.name}.*.partial"):
+                stale.unlink(missing_ok=True)
+    except InputError:  # another process writes this result now: its files are its own
+        pass
 
 
 def n_at(history, a_rel):

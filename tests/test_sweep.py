@@ -285,9 +285,11 @@ def test_external_cluster_and_killed_worker(tmp_path):
         rows = _same_n_columns(out, ref, ("N_at_0.5", "N_at_0.8", "final_N", "status"))
         assert [r["status"] for r in rows] == ["complete", "failed"] * 6
         assert not list(runs.glob("*.partial"))
-        for row in rows:
-            assert open_result(out / row["file"], require_complete=False).attrs["status"] \
-                == row["status"]
+        for row in rows:  # an explicit run that fails at its first equilibrium writes none
+            if row["solver.kind"] == "explicit":
+                assert not (out / row["file"]).exists() and "no result written" in row["stop_reason"]
+            else:
+                assert open_result(out / row["file"]).attrs["status"] == row["status"]
         start = time.perf_counter()
         rerun = run_cli("sweep", sweep, "-o", out, "--scheduler", address, "--quiet")
         elapsed = time.perf_counter() - start
@@ -296,3 +298,24 @@ def test_external_cluster_and_killed_worker(tmp_path):
                         "--retry-failed")
         assert "6 run, 6 skipped, 6 not complete" in retry.stdout, retry.stdout + retry.stderr
         assert [r["N_at_0.5"] for r in _table(out)] == [r["N_at_0.5"] for r in _table(ref)]
+
+
+def test_killed_workers_partial_files_go_once_the_result_is_written(tmp_path):
+    """A worker killed mid-run leaves ``<run>.h5.<pid>.<random>.partial``; once the task's rerun
+    has written the result, the sweep removes it. Without a result it is kept (what the killed
+    run computed), and a result being written by another process keeps its files."""
+    from demfat.files import result_lock
+    from demfat.sweep_run import _drop_superseded
+
+    done, lost, busy = (tmp_path / f"{name}.h5" for name in ("done", "lost", "busy"))
+    done.write_bytes(b"result")
+    busy.write_bytes(b"result")
+    stale = [tmp_path / f"{p.name}.4242.abcdefgh.partial" for p in (done, lost, busy)]
+    for path in stale:
+        path.write_bytes(b"rows")
+    for path in (done, lost):
+        _drop_superseded(path)
+    with result_lock(busy):
+        _drop_superseded(busy)
+    assert [path.exists() for path in stale] == [False, True, True]
+    assert done.read_bytes() == b"result"
