@@ -5,7 +5,12 @@ The sweep varies one key of a case over --runs values (default: [paris] C of pla
 
 - ``sequential``: one `demfat run` process per run case, one after another;
 - ``one worker``: `demfat sweep --workers 1` (the runs one after another in one worker);
-- ``sweep``: `demfat sweep` (the default: one worker process per core).
+- ``sweep``: `demfat sweep` (the default: one worker process per core);
+- ``external``: the same sweep sent with ``--scheduler`` to a `dask scheduler` and two
+  `dask worker --no-nanny` processes of one thread started here on 127.0.0.1; with
+  ``--kill-worker`` one worker is killed (SIGKILL) once two results exist and a run is under
+  way. The results are checked to open, no ``.partial`` file may be left, and the rerun
+  against the scheduler (every run skipped) is timed.
 
 It prints the medians and the ratios sweep / sequential and sweep / one worker, checks that
 the three give the same N of every run bit for bit, and times the same sweep command once more
@@ -16,13 +21,20 @@ timed.
     python benchmarks/sweep.py [--case plate_d1] [--key paris.C] [--runs 16] [--repeat 3]
         [--seeds] [--modes sequential "one worker" sweep]
     python benchmarks/sweep.py --case plate_random_d1 --seeds --modes sequential sweep
+    python benchmarks/sweep.py --case plate_random_d1 --seeds --repeat 1 --modes sweep \
+        external --kill-worker
 """
 
 import argparse
+import contextlib
+import json
+import os
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -44,6 +56,50 @@ def timed(cmd, ok=(0,)):
     return time.perf_counter() - start
 
 
+@contextlib.contextmanager
+def cluster(folder):
+    """A scheduler and two one-thread workers on 127.0.0.1 (free ports): (address, workers)."""
+    folder.mkdir()
+    dask = os.path.join(os.path.dirname(sys.executable), "dask")
+    info = folder / "scheduler.json"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", info],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)]
+    try:
+        while not info.exists():
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        logs = [folder / f"worker{k}.log" for k in range(2)]
+        for log in logs:
+            with open(log, "w") as f:
+                procs.append(subprocess.Popen([dask, "worker", address, "--nthreads", "1",
+                                               "--no-nanny", "--no-dashboard"], stdout=f,
+                                              stderr=subprocess.STDOUT, start_new_session=True))
+        while not all("Registered to" in log.read_text() for log in logs):
+            time.sleep(0.1)
+        yield address, procs[1:]
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _kill_when_under_way(runs, worker):
+    """A thread that kills ``worker`` once ``runs`` holds two results and a ``.partial``."""
+    def watch():
+        while not (runs.exists() and len(list(runs.glob("*.h5"))) >= 2
+                   and list(runs.glob("*.partial"))):
+            time.sleep(0.05)
+        os.killpg(worker.pid, signal.SIGKILL)
+        print("external: one worker killed mid-sweep", flush=True)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", default="plate_d1")
@@ -52,7 +108,8 @@ def main():
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--seeds", action="store_true")
     parser.add_argument("--modes", nargs="+", default=["sequential", "one worker", "sweep"],
-                        choices=["sequential", "one worker", "sweep"])
+                        choices=["sequential", "one worker", "sweep", "external"])
+    parser.add_argument("--kill-worker", action="store_true")
     args = parser.parse_args()
     vary = (f"packing.seed = {{ first = 1, last = {args.runs} }}" if args.seeds else
             f"{args.key} = {{start = 1e-12, stop = {1e-12 * 1.01 ** (args.runs - 1)!r}, "
@@ -85,6 +142,21 @@ def main():
                 times[label].append(timed(["sweep", sweep, "-o", out, "--quiet", *extra]))
                 lives[label] = [open_result(out / "runs" / r.path.name).history["N"][-1]
                                 for r in plan.runs]
+            if "external" in times:
+                out = tmp / f"external{k}"
+                with cluster(tmp / f"cluster{k}") as (address, workers):
+                    killer = (_kill_when_under_way(out / "runs", workers[1])
+                              if args.kill_worker else None)
+                    times["external"].append(timed(["sweep", sweep, "-o", out, "--quiet",
+                                                    "--scheduler", address]))
+                    if killer is not None:
+                        killer.join()
+                    runs = [out / "runs" / r.path.name for r in plan.runs]
+                    lives["external"] = [open_result(r).history["N"][-1] for r in runs]
+                    left = len(list((out / "runs").glob("*.partial")))
+                    rerun = timed(["sweep", sweep, "-o", out, "--quiet", "--scheduler", address])
+                    print(f"external: {len(runs)} results open, .partial files left: {left}; "
+                          f"rerun (all skipped) {rerun:.2f} s", flush=True)
             print(f"repeat {k}: " + ", ".join(f"{n} {t[-1]:.2f} s" for n, t in times.items()),
                   flush=True)
         first = next(iter(lives.values()))

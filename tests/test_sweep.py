@@ -319,3 +319,19 @@ def test_killed_workers_partial_files_go_once_the_result_is_written(tmp_path):
         _drop_superseded(busy)
     assert [path.exists() for path in stale] == [False, True, True]
     assert done.read_bytes() == b"result"
+
+
+def test_run_imports_neither_dask_nor_the_vtk_writer(tmp_path):
+    """`demfat run` and `demfat info` start without dask, distributed or pyevtk: those are
+    imported only by `sweep` and `export vtk`, so they add nothing to a run's start-up."""
+    script = ("import sys\nfrom demfat.cli import main\n"
+              "for argv in (['run', sys.argv[1], '-o', sys.argv[2], '--quiet'],"
+              " ['info', sys.argv[2]]):\n"
+              "    sys.argv = ['demfat', *argv]\n"
+              "    try:\n        main()\n    except SystemExit as e:\n        assert not e.code\n"
+              "print(sorted({m.split('.')[0] for m in sys.modules}"
+              " & {'dask', 'distributed', 'pyevtk', 'vtk'}))\n")
+    proc = subprocess.run([sys.executable, "-c", script, str(CASES / "smoke.toml"),
+                           str(tmp_path / "smoke.h5")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
