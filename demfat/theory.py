@@ -18,7 +18,14 @@ rate factors and threshold as the DEM loop (``paris_cycles``).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
+
+
+def _cumulative_simpson(y, x, initial):
+    """scipy's composite Simpson rule, cumulative; scipy.integrate is imported here because
+    it costs a run's start-up a third of a second and only the comparisons use it."""
+    from scipy.integrate import cumulative_simpson
+
+    return cumulative_simpson(y, x=x, initial=initial)
 
 
 def dent_factor(xi):
@@ -74,7 +81,7 @@ def paris_cycles(a, k, paris_c, paris_m, k_ref=1.0, n_start=0.0, spectrum=None):
     with K_max = s_max K >= K_c are dropped (unstable fracture).
     """
     rate = paris_c * (np.asarray(k) / k_ref) ** paris_m
-    psi = cumulative_simpson(1.0 / rate, x=a, initial=0.0)
+    psi = _cumulative_simpson(1.0 / rate, x=a, initial=0.0)
     if spectrum is None:
         return n_start + psi, np.ones(len(a), bool)
     onset = np.full(len(spectrum.cycles), -np.inf)
@@ -108,8 +115,8 @@ def plate_theory(b, h, sigma, modulus, a0, a_end, paris_c, paris_m, k_ref=1.0,
     a_lo = np.linspace(0.0, a0, n0) if a0 > 0 else np.array([0.0])
     a_hi = np.linspace(a0, a_end, points)
     slope = lambda a: 4.0 * plate_k(a, b, sigma) ** 2 / (modulus * sigma * 2 * b)  # Eq. 20
-    du0 = cumulative_simpson(slope(a_lo), x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
-    du = du_uncracked + du0 + cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
+    du0 = _cumulative_simpson(slope(a_lo), x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
+    du = du_uncracked + du0 + _cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
     n_cycles, keep = paris_cycles(a_hi, plate_k(a_hi, b, sigma), paris_c, paris_m, k_ref,
                                   n_start, spectrum)
     return TheoryCurve(a_hi[keep], n_cycles[keep], du[keep], du_uncracked, b, n_start)
@@ -181,9 +188,9 @@ def paris_theory(k, a0, a_end, ref_length, n_cracks, thickness, force, modulus, 
     a_hi = np.linspace(a0, a_end, points)
     with np.errstate(divide="ignore", invalid="ignore"):  # K at a = 0 of 1/sqrt-type factors
         lo = np.nan_to_num(slope(a_lo))
-    du0 = cumulative_simpson(lo, x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
+    du0 = _cumulative_simpson(lo, x=a_lo, initial=0.0)[-1] if a0 > 0 else 0.0
     start = delta_bar_uncracked + du0 if delta_bar_a0 is None else delta_bar_a0
-    du = start + cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
+    du = start + _cumulative_simpson(slope(a_hi), x=a_hi, initial=0.0)
     n_cycles, keep = paris_cycles(a_hi, k(a_hi), paris_c, paris_m, k_ref, n_start, spectrum)
     return TheoryCurve(a_hi[keep], n_cycles[keep], du[keep], delta_bar_uncracked, ref_length,
                        n_start)
