@@ -347,11 +347,19 @@ def _spectrum_cycles(spectrum, onset, psi):
                     spectrum.cycles_to(np.maximum(psi, 0.0), onset))
 
 
+def tips_in_step(history) -> bool:
+    """Whether every tip moved to its next contact at the same rows (a symmetric lattice
+    plate): only then do the paths break contact j of every tip together."""
+    contact = np.asarray(history["tip_contact"])
+    moved = contact[1:] != contact[:-1]
+    return bool(np.all(moved.all(axis=1) == moved.any(axis=1)))
+
+
 def compare_compliance(result: Result, write=True):
     """DEM against the compliance prediction, and the compliance against the theory. A run
-    with [[crack]] cracks is checked bond by bond in the order it broke them
-    (``demfat.pathcompliance``)."""
-    if result_case(result).cracks:
+    with [[crack]] cracks, or whose tips moved at different N (a random packing), is checked
+    bond by bond in the order it broke them (``demfat.pathcompliance``)."""
+    if result_case(result).cracks or not tips_in_step(result.history):
         from demfat.pathcompliance import compare_ordered
 
         return compare_ordered(result, write)

@@ -79,8 +79,9 @@ def _loop_g(history, order):
 
 
 def compare_ordered(result, write=True):
-    """``compare compliance`` of a run with [[crack]] cracks: one row per broken bond, the
-    run's N and delta ratio when the bond reached D = 1 against the ordered compliance's."""
+    """``compare compliance`` of a run with [[crack]] cracks or whose tips moved at different
+    N: one row per broken bond, the run's N and delta ratio when the bond reached D = 1
+    against the ordered compliance's."""
     from demfat.compare import (Comparison, ComplianceCurve, Row, _ref_name, formula_g,
                                 result_case)
     from demfat.errors import InputError

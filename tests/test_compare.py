@@ -123,3 +123,40 @@ def test_info_and_validate(runs):
         assert needle in proc.stdout
     proc = run_cli("validate", CASES / "plate_d1.toml")
     assert proc.returncode == 0 and "16000 particles" in proc.stdout
+
+
+def test_tips_in_step():
+    """The tips-together compliance check is only for runs whose tips all moved at the same
+    rows; one tip moving alone sends the run to the ordered check."""
+    from demfat.compare import tips_in_step
+
+    together = np.array([[3, 8], [3, 8], [4, 9], [4, 9], [5, 10]])
+    apart = np.array([[3, 8], [4, 8], [4, 9], [5, 10]])
+    assert tips_in_step({"tip_contact": together})
+    assert not tips_in_step({"tip_contact": apart})
+    assert tips_in_step({"tip_contact": together[:, :1]})
+
+
+def test_random_plate_is_checked_in_the_run_order(tmp_path):
+    """A DENT plate on a random packing (tips breaking at their own rows) is compared bond by
+    bond in the order the run broke them, one row per broken bond; the square plate keeps the
+    a/b grid with both tips broken together."""
+    from demfat.case import load_case
+    from demfat.compare import compare_compliance, tips_in_step
+    from demfat.pathcompliance import break_order
+    from demfat.simulation import run_case
+
+    text = (CASES / "plate_random_d1.toml").read_text()
+    for old, new in (("0.100 ", "0.040 "), ("0.160 ", "0.064 "), ("0.012 ", "0.006 "),
+                     ("seed = 0", "seed = 1"), ("a_rel_max = 0.8", "a_rel_max = 0.5")):
+        text = text.replace(old, new, 1)
+    case = tmp_path / "small.toml"
+    case.write_text(text)
+    run_case(load_case(case), tmp_path / "small.h5")
+    r = open_result(tmp_path / "small.h5")
+    assert not tips_in_step(r.history)
+    _, dem, _ = compare_compliance(r, write=False)
+    assert "run's order" in dem.reference and len(dem.rows) == len(break_order(r.history))
+    run_case(load_case(CASES / "smoke.toml"), tmp_path / "smoke.h5")
+    _, grid, _ = compare_compliance(open_result(tmp_path / "smoke.h5"), write=False)
+    assert grid.reference == "compliance"
