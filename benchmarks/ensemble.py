@@ -67,8 +67,8 @@ def run_one(case):
     try:
         if not out.exists():
             demfat("run", case, "-o", out, "--quiet")
-        _, row["N"], row["N_theory"] = at_half(json.loads(demfat("compare", "theory",
-                                                                 "--json", out))[0])
+        row["a_rel"], row["N"], row["N_theory"] = at_half(json.loads(demfat(
+            "compare", "theory", "--json", out))[0])
         comp = json.loads(demfat("compare", "compliance", "--json", out))[0]
         row["a_compliance"], n_at, n_comp = at_half(comp["dem_vs_compliance"])
         row["compliance"] = n_at / n_comp - 1
@@ -90,21 +90,26 @@ def main():
     cases += [lattice_case(args.out, kind, d) for kind in ("square", "hex")]
     with ThreadPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(run_one, cases))
-    print(f"{'result':<22}{'N(a/b=0.5)':>11}{'vs theory':>11}{'vs compliance (at a/b)':>24}")
+    print(f"{'result':<22}{'a/b':>6}{'N':>10}{'vs theory':>11}{'vs compliance (at a/b)':>24}")
     for r in rows:
         text = f"{r['name']:<22}"
         if "N" in r:
-            text += f"{r['N']:11.6g}{100 * (r['N'] / r['N_theory'] - 1):+10.2f}%"
+            text += (f"{r['a_rel']:6.2f}{r['N']:10.6g}"
+                     f"{100 * (r['N'] / r['N_theory'] - 1):+10.2f}%")
         if "compliance" in r:
             text += f"{100 * r['compliance']:+15.3f}% ({r['a_compliance']:.2f})"
         print(text + (f"  {r['error']}" if "error" in r else ""))
-    random = [r["N"] for r in rows[:args.seeds] if "N" in r]
+    reached = [r for r in rows if "N" in r and r["a_rel"] >= A_REL - 1e-9]
+    short = [r["name"] for r in rows[:args.seeds] if r not in reached]
+    random = [r["N"] for r in rows[:args.seeds] if r in reached]
     mean = statistics.fmean(random)
     cv = statistics.stdev(random) / mean if len(random) > 1 else float("nan")
-    theory = next(r["N_theory"] for r in rows if "N_theory" in r)
-    square, hexagonal = rows[-2].get("N", float("nan")), rows[-1].get("N", float("nan"))
+    theory = reached[0]["N_theory"]
+    square, hexagonal = (r["N"] if r in reached else float("nan") for r in rows[-2:])
     lives = [square, hexagonal, mean]
-    print(f"random ensemble ({len(random)} seeds): mean N {mean:.6g}, {100 * (mean / theory - 1):+.2f} "
+    if short:
+        print(f"stopped before a/b = {A_REL} (left out of the ensemble): {', '.join(short)}")
+    print(f"random ensemble ({len(random)} seeds reaching a/b = {A_REL}): mean N {mean:.6g}, {100 * (mean / theory - 1):+.2f} "
           f"% of theory ({theory:.6g}), coefficient of variation {100 * cv:.2f} %")
     print(f"transferability: square {square:.6g}, hex {hexagonal:.6g}, random mean {mean:.6g}; "
           f"largest / smallest - 1 = {100 * (max(lives) / min(lives) - 1):.2f} %")
