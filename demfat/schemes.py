@@ -98,6 +98,41 @@ def _increment(tips, p, g, dn_target, s, blocks):
     return (dn,) + blocks.spread(tips, d_new, da_c, lands)[2:]
 
 
+def secants(before, after, da_c, thickness):
+    """Sec. 3.2 (a)-(c): each tip's secant p = -k0 (delta - delta_i) / (F - F_i) and
+    G = |delta_i F - delta F_i| / (2 w da_c) (J/m^2) between the states ``before``
+    (F_i, delta_i) and ``after`` (F, delta, k0); NaN or inf for a tip that did not grow."""
+    (f0, d0), (f1, d1, k0) = before[:2], after
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = -k0 * (d1 - d0) / (f1 - f0)
+        g = 0.5 * np.abs(d0 * f1 - d1 * f0) / (thickness * da_c)
+    return p, g
+
+
+def own_secants(tips, solver, d_new, after, da_c, p, g):
+    """Replace, in place, the joint secant p and G of a tip whose joint p is inadmissible
+    (p <= -1 or not finite) by those of its own increment, taken at the other tips' new
+    damage: from the state with its damage before the step to ``after`` (the solved state
+    at ``d_new``). The solver is left at ``d_new``.
+
+    Several tips share each step, so a tip's joint secant also holds what the others' damage
+    did to its contact: where a faster tip unloads the ligament onto a slow one, the slow
+    tip's force rises along the step and the joint p falls below -1, outside Eq. 13-14.
+    That is the loading changing, not the contact failing: the contact's own path (Eq. 11,
+    the rest of the lattice one linear spring) is that of its own increment. A tip that
+    lands on D = 1 keeps its joint values (it leaves the contact)."""
+    bad = np.flatnonzero(~(np.isfinite(p) & (p > -1.0)) & (d_new > tips.D) & (d_new < 1.0))
+    if len(bad) == 0 or len(tips.tips) < 2:
+        return
+    for k in bad:
+        own = d_new.copy()
+        own[k] = tips.D[k]
+        solver.set_damage(tips.tips, own)
+        p_own, g_own = secants(tips.measure(solver, own), after, da_c, tips.sp.thickness)
+        p[k], g[k] = p_own[k], g_own[k]
+    solver.set_damage(tips.tips, d_new)
+
+
 class Consistent:
     """The consistent scheme's predictor-corrector step, and its adaptive step size."""
 
@@ -112,7 +147,7 @@ class Consistent:
     def step(self, tips, solver, blocks=None):
         """One step (under a loading spectrum's ``blocks``, of its growing tips); returns dN,
         p and G used, the new damage, da_c and the solved (F, delta, k0) at that damage."""
-        s, w = self.s, tips.sp.thickness
+        s = self.s
         p_use = np.where(tips.fresh, tips.p_init, tips.p_secant)
         g_use = np.where(tips.fresh, tips.g_init, tips.g_secant)
         cap = s.n_max - tips.n_cycles if blocks is None else blocks.dn_cap(tips.n_cycles)
@@ -125,14 +160,13 @@ class Consistent:
             d_new[lands] = 1.0
             solver.set_damage(tips.tips, d_new)
             force, delta, k0 = tips.measure(solver, d_new)
-            with np.errstate(divide="ignore", invalid="ignore"):  # a tip that did not grow
-                p_new = -k0 * (delta - tips.delta) / (force - tips.force)  # Sec. 3.2 (a)
-                g_new = 0.5 * np.abs(tips.delta * force - delta * tips.force) / (
-                    w * da_c)  # (b, c)
+            p_new, g_new = secants((tips.force, tips.delta), (force, delta, k0), da_c,
+                                   tips.sp.thickness)
             # A step too small to measure on (a tip finishing its contact) keeps the values
             # it used: its secant p and G would be the solver's round-off or residual.
             small = d_new - tips.D < MIN_MEASURED_DD
             p_new[small], g_new[small] = p_use[small], g_use[small]
+            own_secants(tips, solver, d_new, (force, delta, k0), da_c, p_new, g_new)
             err = max(np.max(np.abs(g_new - g_use) / g_use),
                       np.max(np.abs(p_new - p_use) / (1.0 + np.abs(p_use))))
             if not np.isfinite(err) or np.any(p_new <= -1.0):

@@ -7,6 +7,7 @@ with exact solves, each contact crossed at its own constant G (the model's exact
 import dataclasses
 
 import numpy as np
+import pytest
 
 from conftest import CASES, crack_line, run_cli
 from demfat.compare import compare_compliance
@@ -93,3 +94,44 @@ def test_observed_orders_of_convergence(plate_factory):
     assert 0.6 < order["paper"] < 1.3, order
     assert 0.8 < order["consistent"] < 2.5, order
     assert np.all(err["consistent"] < err["paper"] / 300), err
+
+
+class _ParallelSprings:
+    """Two tip contacts as parallel springs k (1 - D_i) under one fixed load f: the load a
+    damaged spring sheds goes to the other, whose force then rises."""
+
+    def __init__(self, k=1.0, f=1.0):
+        self.k, self.f, self.d = k, f, None
+
+    def set_damage(self, contacts, damage):
+        self.d = np.array(damage, float)
+
+    def measure(self, damage):
+        u = self.f / (self.k * np.sum(1.0 - damage))
+        return self.k * (1.0 - damage) * u, np.full(2, u), np.full(2, self.k)
+
+
+def test_own_secant_of_a_tip_the_other_unloads_onto():
+    """Tip 1 damaged fast unloads onto tip 0, whose force rises over the step: its joint secant
+    p is below -1 (outside Eq. 13-14). Its own increment at tip 1's new damage follows
+    F_0 + K_e delta = f with the rest a spring K_e = k (1 - D_1): p = k / K_e = 1 / (1 - D_1)
+    (Eq. 11), the value ``own_secants`` must give; the solver is left at the new damage."""
+    from types import SimpleNamespace
+
+    from demfat.schemes import own_secants, secants
+
+    springs = _ParallelSprings()
+    d_old, d_new = np.array([0.2, 0.3]), np.array([0.25, 0.9])
+    force, delta, _ = springs.measure(d_old)
+    tips = SimpleNamespace(D=d_old, force=force, delta=delta, tips=np.array([0, 1]),
+                           sp=SimpleNamespace(thickness=1.0),
+                           measure=lambda solver, damage: springs.measure(damage))
+    after = springs.measure(d_new)
+    da_c = np.array([1e-4, 1e-3])
+    p, g = secants((force, delta), after, da_c, 1.0)
+    assert p[0] < -1.0 < p[1]
+    p_joint_1, g_joint_1 = p[1], g[1]
+    own_secants(tips, springs, d_new, after, da_c, p, g)
+    assert p[0] == pytest.approx(1.0 / (1.0 - d_new[1]), rel=1e-12)
+    assert (p[1], g[1]) == (p_joint_1, g_joint_1)
+    np.testing.assert_array_equal(springs.d, d_new)
