@@ -35,7 +35,9 @@ def one(d_mm, variant):
     from demfat.linalg import reach
     from demfat.solvers import factor as factor_module
     from demfat.solvers import implicit, reference
-    from demfat.specimen import plate
+    from demfat.case import parse_case
+    from demfat.paper import plate_case_text
+    from demfat.simulation import build_specimen
 
     got = {}
     base = factor_module.SparseFactor
@@ -55,7 +57,8 @@ def one(d_mm, variant):
     factor_module.DISSECTION_MIN = 0
     reference.SparseFactor = Timed
     start_up()  # numba's one-time cost, paid here rather than beside the factorisation
-    specimen = plate(0.1, 0.16, 1.0, d_mm * 1e-3, 0.012, 1e6, 1e10, 1e10)
+    text = plate_case_text(1).replace("diameter = 0.001", f"diameter = {d_mm * 1e-3!r}")
+    specimen = build_specimen(parse_case(text, f"plate at d = {d_mm:g} mm"))
     factor = implicit.ImplicitSolver.for_specimen(specimen)._ref.k0
     n = len(factor._udiag)
     column = np.diff(factor._l[0])
