@@ -60,17 +60,17 @@ MUTATIONS = (
     Mutation("c1", "G 5 % high: U_c / (w da_c) x 1.05 (Eq. 8), both schemes", (
         ("demfat/damage.py", "released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (",
          "1.05 * released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (", 1),
-        ("demfat/schemes.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
+        ("demfat/schemes.py", "g = 0.5 * np.abs(", "g = 1.05 * 0.5 * np.abs(", 1),
         ("demfat/tips.py", "tips.g_init[new] = 0.5 * np.abs(",
          "tips.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
     Mutation("c2", "G twice too high: U_c / (w da_c) x 2 (Eq. 8), both schemes", (
         ("demfat/damage.py", "released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (",
          "2.0 * released_energy(delta_prev[i], force_prev[i], delta[i], force[i]) / (", 1),
-        ("demfat/schemes.py", "g_new = 0.5 * np.abs(", "g_new = 2.0 * 0.5 * np.abs(", 1),
+        ("demfat/schemes.py", "g = 0.5 * np.abs(", "g = 2.0 * 0.5 * np.abs(", 1),
         ("demfat/tips.py", "tips.g_init[new] = 0.5 * np.abs(",
          "tips.g_init[new] = 2.0 * 0.5 * np.abs(", 1))),
     Mutation("c3", "G 5 % high in the consistent scheme only (its own U_c / (w da_c))", (
-        ("demfat/schemes.py", "g_new = 0.5 * np.abs(", "g_new = 1.05 * 0.5 * np.abs(", 1),
+        ("demfat/schemes.py", "g = 0.5 * np.abs(", "g = 1.05 * 0.5 * np.abs(", 1),
         ("demfat/tips.py", "tips.g_init[new] = 0.5 * np.abs(",
          "tips.g_init[new] = 1.05 * 0.5 * np.abs(", 1))),
     Mutation("d1", "tip search radius 2 d instead of 4 d (Sec. 3.2)", (
@@ -88,8 +88,7 @@ MUTATIONS = (
          "p_model = (-k0 * delta / force)[k]", 1),
         ("demfat/tips.py", "p1 = -k0[new] * (delta[new] - delta0) / (force[new] - force0)",
          "p1 = -k0[new] * delta[new] / force[new]", 1),
-        ("demfat/schemes.py", "p_new = -k0 * (delta - tips.delta) / (force - tips.force)",
-         "p_new = -k0 * delta / force", 1))),
+        ("demfat/schemes.py", "p = -k0 * (d1 - d0) / (f1 - f0)", "p = -k0 * d1 / f1", 1))),
     Mutation("e2", "p and G from a pair of states that straddles another tip's move (the stale "
                    "flag ignored, Sec. 3.2 a): changes N by 2e-6 (up to 7e-4 near final fracture) only, since U_c = "
                    "k0 dD delta_i-1 delta_i / 2 holds across the move", (
