@@ -5,6 +5,8 @@ A case file has ``schema_version = 1`` and the tables [case], [specimen], [packi
 below, with its type, unit, default and admissible range; that declaration drives the parsing,
 the error messages, the defaults written back into results, and docs/case-reference.md (`demfat reference`).
 Every problem is reported as one ``CaseError`` line naming the file and the key.
+The case written back with its defaults is built in ``demfat.case_resolved``, its loading
+spectrum in ``demfat.case_spectrum``.
 """
 
 import dataclasses
@@ -16,9 +18,6 @@ import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-
-import numpy as np
-import tomli_w
 
 from demfat.errors import InputError
 from demfat.files import TEMP_SUFFIX_MAX
@@ -411,30 +410,10 @@ class Case:
     @cached_property
     def spectrum(self):
         """The loading spectrum (demfat.spectrum.Spectrum) of [loading] and [paris]; None for
-        the paper's 0 -> max cycle. A history is read and rainflow-counted here."""
-        from demfat.spectrum import Spectrum
+        the paper's 0 -> max cycle (``demfat.case_spectrum``)."""
+        from demfat.case_spectrum import case_spectrum
 
-        lo, pa, ref = self.loading, self.paris, self.reference_load
-        if lo.history:
-            from demfat.loadhistory import count_cycles, read_history_csv
-
-            count = count_cycles(read_history_csv(self.history_path)[1], lo.history_classes)
-            if not np.any(count.range > 0):
-                raise CaseError(f"{self.history_path}: no load cycle counted (the load never "
-                                "changes); empty spectrum")
-            cycles, peak, ratio = count.cycles, count.peak, count.ratio
-        elif lo.block:
-            cycles = [b.cycles for b in lo.block]
-            peak = [b.max for b in lo.block]
-            ratio = [lo.R if b.R is None else b.R for b in lo.block]
-        elif (lo.R, pa.dK_th, pa.K_c, lo.repeat) == (0.0, 0.0, math.inf, UNTIL_FAILURE):
-            return None
-        else:
-            cycles, peak, ratio = [1.0], [ref], [lo.R]
-        repeat = math.inf if lo.repeat == UNTIL_FAILURE else float(lo.repeat)
-        gamma = 1.0 if lo.walker_gamma is None else lo.walker_gamma
-        return Spectrum(np.asarray(cycles, float), np.maximum(peak, 0.0) / ref, ratio, pa.M,
-                        repeat, gamma, lo.R_negative == "counted", pa.dK_th, pa.K_c)
+        return case_spectrum(self)
 
     @property
     def a0_rel(self) -> float:
@@ -454,49 +433,16 @@ class Case:
         return round(width / d) * round(height / d)
 
     def resolved(self) -> dict:
-        """The case with every default filled in, as a TOML-ready dict (only the keys of the
-        case's specimen kind; an initial_p to be measured is left out)."""
-        out = {"schema_version": SCHEMA_VERSION}
-        for name in SECTIONS:
-            section = {}
-            for f in dataclasses.fields(getattr(self, name)):
-                kinds = f.metadata["kinds"]
-                if kinds is not None and self.specimen.kind not in kinds:
-                    continue
-                value = getattr(getattr(self, name), f.name)
-                if name == "packing" and f.name in RANDOM_KEYS and self.packing.kind != "random":
-                    continue
-                if name == "specimen" and f.name == "platen_width":
-                    value = self.platen_width
-                if name == "specimen" and f.name == "ref_length":
-                    value = self.ref_length
-                if value is None and name == "specimen" and f.name == "initial_p":
-                    continue
-                if name == "material" and f.name == "nu" and self.packing.kind == "square":
-                    continue  # 0 by definition of the square lattice (k_s = k_n written)
-                if name == "material" and value is None:
-                    if self.packing.kind != "square" or f.name == "nu":
-                        continue  # calibrated on the packing, not a case value
-                    value = self.kn if f.name == "kn" else self.ks
-                if name == "fatigue" and f.name == "dD_max":
-                    value = self.fatigue.step_cap
-                if name == "output" and f.name == "path" and not value:
-                    value = str(self.output_path)
-                if name == "loading" and f.name == "history" and value:
-                    value = str(self.history_path.resolve())
-                if name == "loading" and f.name == "block":
-                    value = [{k: v for k, v in dataclasses.asdict(b).items() if v is not None}
-                             for b in value]
-                if value is None or (value == [] and f.name == "block"):
-                    continue
-                section[f.name] = value
-            out[name] = section
-        if self.cracks:
-            out["crack"] = [c.as_toml() for c in self.cracks]
-        return out
+        """The case with every default filled in, as a TOML-ready dict
+        (``demfat.case_resolved``)."""
+        from demfat.case_resolved import resolved
+
+        return resolved(self)
 
     def resolved_toml(self) -> str:
-        return tomli_w.dumps(self.resolved())
+        from demfat.case_resolved import resolved_toml
+
+        return resolved_toml(self)
 
 
 def _kind_name(kind):
