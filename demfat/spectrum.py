@@ -22,6 +22,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from demfat.spectrum_life import cycles_to
+
 
 @dataclass(frozen=True)
 class Spectrum:
@@ -125,55 +127,9 @@ class Spectrum:
         return not self.growing(k_tip, best).any()
 
     def cycles_to(self, psi, onset=None) -> np.ndarray:
-        """Cycles of the spectrum in which one tip accumulates ``psi`` reference cycles.
-
-        psi (ascending, >= 0) is N of the reference cycle at the same crack length,
-        integral da / (C (K/K_ref)^M); block i adds phi_i n_i to it when, at the block's start,
-        psi >= onset[i] (the psi at which its dK_eff reaches dK_th; -inf: from the start,
-        inf: never). NaN where psi is not reached (arrest, or the end of the spectrum).
-        Whole passes with an unchanging set of growing blocks are taken at once.
-        """
-        psi = np.asarray(psi, float)
-        phi = self.rate_factor
-        onset = np.full(len(phi), -np.inf) if onset is None else np.asarray(onset, float)
-        out = np.where(psi <= 0.0, 0.0, np.nan)
-        top = psi.max(initial=0.0)
-        psi_now, n_now, passes = 0.0, 0.0, 0
-        while psi_now < top and passes < self.repeat:
-            grows = (phi > 0) & (onset <= psi_now)
-            per_pass = float(np.sum(self.cycles * phi * grows))
-            if per_pass == 0.0:
-                break
-            later = onset[(phi > 0) & (onset > psi_now)]
-            limit = min(later.min(initial=np.inf), top)
-            bulk = max(0, min(math.floor((limit - psi_now) / per_pass) - 1, self.repeat - passes))
-            if bulk:
-                self._fill(out, psi, psi_now, n_now, grows, bulk)
-                psi_now, n_now, passes = psi_now + bulk * per_pass, n_now + bulk * self.period, \
-                    passes + bulk
-                continue
-            grows = np.zeros(len(phi), bool)  # one pass, the onset checked at each block start
-            acc = psi_now
-            for i in range(len(phi)):
-                grows[i] = phi[i] > 0 and onset[i] <= acc
-                acc += self.cycles[i] * phi[i] * grows[i]
-            self._fill(out, psi, psi_now, n_now, grows, 1)
-            psi_now, n_now, passes = acc, n_now + self.period, passes + 1
-        return out
-
-    def _fill(self, out, psi, psi0, n0, grows, passes):
-        """N of the targets psi in (psi0, psi0 + passes x the pass gain], ``grows`` fixed."""
-        gain = self.cycles * self.rate_factor * grows
-        cum = np.cumsum(gain)
-        per_pass = cum[-1]
-        sel = (psi > psi0) & (psi <= psi0 + passes * per_pass * (1 + 1e-15))
-        local = psi[sel] - psi0
-        k = np.minimum(np.ceil(local / per_pass) - 1, passes - 1)
-        rest = local - k * per_pass
-        j = np.minimum(np.searchsorted(cum, rest, side="left"), len(cum) - 1)
-        before = cum[j] - gain[j]
-        rate = np.where(gain[j] > 0, self.rate_factor[j], np.inf)
-        out[sel] = n0 + k * self.period + self.edges[j] + (rest - before) / rate
+        """Cycles of the spectrum in which one tip accumulates ``psi`` reference cycles, NaN
+        where they are not reached (``demfat.spectrum_life.cycles_to``)."""
+        return cycles_to(self, psi, onset)
 
     def as_dict(self) -> dict:
         """Every field, arrays and scalars (for the results file)."""
