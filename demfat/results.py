@@ -7,6 +7,7 @@ over ``<name>.h5`` (``os.replace``) when the run ends, whatever way it ends afte
 step. A killed process leaves its ``.partial`` file with status "running" and the rows flushed
 so far, and the earlier ``<name>.h5`` untouched. Every dataset is chunked with a Fletcher-32
 checksum, which ``open_result`` verifies by reading every dataset once.
+``ResultWriter`` keeps the file and its life; ``demfat.result_groups`` writes its groups.
 """
 
 import datetime
@@ -20,9 +21,11 @@ import numpy as np
 
 from demfat import __version__, resultstate
 from demfat.errors import InputError
-from demfat.fatigue import HISTORY, INTEGER_HISTORY
+from demfat.fatigue import HISTORY
 from demfat.files import result_lock, temporary
 from demfat.frames import FIELDS, Frame
+from demfat.result_groups import (create_history, dataset, write_end, write_frame,
+                                  write_input, write_lattice)
 
 FORMAT = "demfat-result"
 #: 3: the loop's state under /state (``demfat.resultstate``), so that a run can be resumed;
@@ -32,21 +35,6 @@ FORMAT_VERSION = 3
 READABLE_VERSIONS = (1, 2, 3)
 #: HDF5 object headers and B-trees of the 1.10 format carry checksums of their own.
 LIBVER = ("v110", "latest")
-
-
-def _dataset(group, name, data, units, description):
-    ds = group.create_dataset(name, data=data, fletcher32=True)
-    ds.attrs["units"] = units
-    ds.attrs["description"] = description
-    return ds
-
-
-def _text(group, name, text):
-    """A text as a checksummed UTF-8 byte array (a scalar string cannot carry a filter)."""
-    ds = group.create_dataset(name, data=np.frombuffer(text.encode(), np.uint8),
-                              fletcher32=True)
-    ds.attrs["encoding"] = "utf-8"
-    return ds
 
 
 def _read_text(value) -> str:
@@ -90,20 +78,6 @@ def check_output(path: Path, force: bool, case_source=None) -> None:
                          "writable directory)")
 
 
-def _write_spectrum(group, spectrum, reference_load):
-    """/input/spectrum: the blocks as run (a history as counted) and the spectrum's scalars."""
-    g = group.create_group("spectrum")
-    _dataset(g, "cycles", spectrum.cycles, "cycles", "cycles of each block")
-    _dataset(g, "level", spectrum.level, "1", "peak load of each block / reference load")
-    _dataset(g, "ratio", spectrum.ratio, "1", "stress ratio R = K_min / K_max of each block")
-    _dataset(g, "max", spectrum.level * reference_load, "Pa or N",
-             "peak load of each block (stress of a plate, force of a beam)")
-    _dataset(g, "rate_factor", spectrum.rate_factor, "1",
-             "phi = (s g(R))^M: Paris rate of the block / rate of the reference cycle")
-    g.attrs.update({k: v for k, v in spectrum.as_dict().items() if np.ndim(v) == 0},
-                   reference_load=reference_load, equivalent_level=spectrum.equivalent_level)
-
-
 class ResultWriter:
     """Writes one run's results file atomically (temporary file, then rename)."""
 
@@ -126,22 +100,9 @@ class ResultWriter:
                        status="running", stop_reason="", case_name=case.case.name,
                        specimen=specimen.kind, solver=case.solver.kind,
                        scheme=case.fatigue.scheme, **specimen.model)
-        inp = f.create_group("input")
-        _text(inp, "case_toml", case.text)
-        _text(inp, "resolved_toml", case.resolved_toml())
-        inp.attrs["source"] = str(case.source)
-        if case.spectrum is not None:
-            _write_spectrum(inp, case.spectrum, case.reference_load)
-        self._history = f.create_group("history")
-        for name, (per_tip, units, description) in HISTORY.items():
-            shape = (0, n_tips) if per_tip else (0,)
-            dtype = np.int64 if name in INTEGER_HISTORY else np.float64
-            ds = self._history.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:],
-                                              dtype=dtype, chunks=(4096,) + shape[1:],
-                                              fletcher32=True)
-            ds.attrs["units"] = units
-            ds.attrs["description"] = description
-        self._write_lattice(specimen)
+        write_input(f, case)
+        self._history = create_history(f, n_tips)
+        write_lattice(f, specimen)
         self._specimen, self._points = specimen, specimen.packing.contact_points
         f.flush()
 
@@ -167,30 +128,6 @@ class ResultWriter:
         """/state: the loop's state after the rows written so far (``demfat.loopstate``)."""
         resultstate.write_state(self.file, arrays, attrs)
 
-    def _write_lattice(self, specimen):
-        pk = specimen.packing
-        g = self.file.create_group("lattice")
-        _dataset(g, "positions", pk.positions, "m", "particle centres x, y")
-        _dataset(g, "radii", pk.radii, "m", "particle radii")
-        _dataset(g, "contacts", pk.contacts, "index", "particles p, q of each contact")
-        _dataset(g, "normals", pk.normals, "1", "unit normal of each contact, p to q")
-        _dataset(g, "arms", pk.arms, "m", "centre-to-contact-point distances l_p, l_q of each "
-                                          "contact")
-        _dataset(g, "facet_length", pk.facet_length, "m", "length of each contact's facet, the "
-                                                          "edge its particles' cells share")
-        _dataset(g, "kn", specimen.kn, "N/m", "intact normal stiffness k_n0 of each contact")
-        _dataset(g, "ks", specimen.ks, "N/m", "intact shear stiffness k_s0 of each contact")
-        _dataset(g, "initial_damage", specimen.damage0, "1", "damage D at N = 0")
-        _dataset(g, "initial_tips", specimen.tips, "index", "tip contacts at N = 0")
-        g.attrs.update(n_particles=pk.n_particles, n_contacts=pk.n_contacts,
-                       diameter=pk.mean_diameter, thickness=specimen.thickness,
-                       a0=specimen.a0, ref_length=specimen.ref_length,
-                       total_load=specimen.total_load,
-                       **{f"effective_{k}": v for k, v in specimen.dimensions.items()})
-        if specimen.initial_a_c is not None:
-            _dataset(g, "initial_a_c", specimen.initial_a_c, "m",
-                     "sub-particle extension a_c0 of each tip contact at N = 0")
-
     def set_attrs(self, **attrs):
         self.file.attrs.update(attrs)
 
@@ -208,54 +145,19 @@ class ResultWriter:
         self.file.flush()
 
     def add_frame(self, frame: Frame) -> None:
-        """Store a frame as /frames/<i> (attributes N, a, broken; datasets chunked and
-        gzip-compressed) and flush."""
-        frames = self.file.require_group("frames")
-        frames.attrs["description"] = "the field at the start, every K broken bonds, the end"
-        g = frames.create_group(str(len(frames)))
-        g.attrs.update(N=frame.n_cycles, a=frame.a, broken=frame.broken)
-        for name, (attr, units, description) in FIELDS.items():
-            ds = g.create_dataset(name, data=getattr(frame, attr), chunks=True,
-                                  compression="gzip", shuffle=True, fletcher32=True)
-            ds.attrs.update(units=units, description=description)
+        """Store a frame as /frames/<i> (``result_groups.write_frame``) and flush."""
+        write_frame(self.file, frame)
         self.file.flush()
 
     def finish(self, status, stop_reason, damage=None, crack_paths=(), contact_steps=(),
                events=(), **attrs):
         """Write the final state, close, and move the file to its final name."""
         f = self.file
-        self._write_cracks(crack_paths, events)
-        if damage is not None:
-            _dataset(f["lattice"], "final_damage", damage, "1", "damage D at the end of the run")
-        paths = f["lattice"].require_group("crack_paths")
-        paths.attrs["description"] = "contacts broken by each tip, in order"
-        for k, path in enumerate(crack_paths):
-            _dataset(paths, f"tip{k}", np.asarray(path, np.int64), "index",
-                     f"contacts broken by tip {k}, in order")
-        for k, steps in enumerate(contact_steps):
-            _dataset(paths, f"steps_tip{k}", np.asarray(steps, np.int64), "steps",
-                     f"fatigue steps spent on each contact broken by tip {k}")
+        write_end(f, self._specimen, self._points, damage, crack_paths, contact_steps, events)
         f.attrs.update(status=status, stop_reason=stop_reason, steps=max(len(f["history/N"]) - 1, 0),
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(), **attrs)
         f.close()
         os.replace(self.tmp, self.path)
-
-    def _write_cracks(self, crack_paths, events):
-        """Tip positions per row, each crack's polyline and the events table."""
-        from demfat.crackfront import crack_lines, event_table
-
-        tips = self.file["history/tip_contact"][...]
-        _dataset(self._history, "tip_position", self._points[tips].reshape(*tips.shape, 2),
-                 "m", "contact point of each tip's contact during the step (rows, tips, x y)")
-        paths = self.file["lattice"].require_group("crack_paths")
-        for name, (line, attrs) in crack_lines(self._specimen, crack_paths).items():
-            ds = _dataset(paths, name, line, "m", "polyline of the crack: the contact points "
-                          "of its broken bonds in order along it")
-            ds.attrs.update({k: np.asarray(v) for k, v in attrs.items()})
-        table = self.file.create_dataset("events", data=event_table(events))
-        table.attrs["units"] = "N: cycles; x, y: m"
-        table.attrs["description"] = ("tip events in order: coalescence (crack meets crack) "
-                                      "or through (crack meets the free boundary)")
 
     def discard(self):
         """Remove the temporary file (a run that failed before computing anything)."""
@@ -415,7 +317,7 @@ def write_group(path, group: str, datasets: dict, attrs=None, expect=()) -> tupl
                     del f[group]
                 g = f.create_group(group)
                 for name, (data, units, description) in datasets.items():
-                    _dataset(g, name, data, units, description)
+                    dataset(g, name, data, units, description)
                 g.attrs.update(attrs or {})
             os.replace(tmp, path)
             return _stamp(path)
