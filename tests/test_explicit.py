@@ -105,14 +105,14 @@ def _two_pass(solver, sp, sweeps):
     kn, ks = (1 - solver._d) * sp.kn, (1 - solver._d) * sp.ks
     u = np.zeros((pk.n_particles, 3))
     v = np.zeros_like(u)
-    h = solver.dt * solver._inv_mass
+    h = solver.dt * solver._relaxation.inv_mass
     free = h > 0
-    adaptive = solver._damping == "adaptive"
+    adaptive = solver._relaxation.damping == "adaptive"
     if adaptive:
-        rg = solver._rigid
+        rg = solver._relaxation.rigid
         xy = pk.positions - pk.positions.mean(axis=0)
-        sup = solver._perm[rg.particles.astype(np.int64)]
-        bound = lam = solver._dyn[1]
+        sup = solver._relaxation.perm[rg.particles.astype(np.int64)]
+        bound = lam = solver._relaxation.dyn[1]
         c, wf, wmw = np.zeros(3), 0.0, 0.0
 
     def gap(x):
@@ -121,8 +121,8 @@ def _two_pass(solver, sp, sweeps):
 
     for k in range(sweeps):
         (dn, ds), (vn, vs) = gap(u), gap(v)
-        fn = kn * dn + solver._cn * vn
-        fs = ks * ds + solver._cs * vs
+        fn = kn * dn + solver._relaxation.cn * vn
+        fs = ks * ds + solver._relaxation.cs * vs
         f = sp.load.copy()
         for j, g in enumerate((fn * nx - fs * ny, fn * ny + fs * nx)):
             np.add.at(f[:, j], p, g)
@@ -130,7 +130,7 @@ def _two_pass(solver, sp, sweeps):
         np.add.at(f[:, 2], p, lp * fs)
         np.add.at(f[:, 2], q, lq * fs)
         if not adaptive:
-            f -= solver._alpha * np.abs(f) * np.sign(v)
+            f -= solver._relaxation.alpha * np.abs(f) * np.sign(v)
             v += h * f
             u += solver.dt * v
             continue
@@ -197,7 +197,7 @@ def test_two_threads_sweep_bit_for_bit(plate_d4, damping):
         solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads,
                                              tolerance=0.0, max_sweeps=30,
                                              min_block_contacts=0)
-        assert solver._threads == threads
+        assert solver._relaxation.threads == threads
         with pytest.raises(NotConverged):
             solver.delta_bar()
         states.append(solver._u)
@@ -216,9 +216,10 @@ def test_two_threads_give_the_same_equilibrium(plate_d4, damping):
     one = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7)
     two = ExplicitSolver.for_specimen(sp, damping=damping, tolerance=1e-7, threads=2,
                                       min_block_contacts=0)
-    assert len(two._layout.bounds) == 3 and two._layout.cross < sp.packing.n_contacts
+    layout = two._relaxation.layout
+    assert len(layout.bounds) == 3 and layout.cross < sp.packing.n_contacts
     # Without min_block_contacts = 0 the d = 4 mm plate (1,935 contacts) keeps one block.
-    assert ExplicitSolver.for_specimen(sp, threads=2)._threads == 1
+    assert ExplicitSolver.for_specimen(sp, threads=2)._relaxation.threads == 1
     assert rel(two.delta_bar(), one.delta_bar()) < 1e-12
     assert two.last_sweeps == one.last_sweeps
     if damping == "adaptive":
@@ -233,14 +234,14 @@ def test_rigid_modes_of_the_plate(plate_d4):
     2 (k_n + k_s). K Z is non-zero only at the fixed particles and their neighbours."""
     sp = plate_d4
     solver = ExplicitSolver.for_specimen(sp)
-    rg = solver._rigid
+    rg = solver._relaxation.rigid
     rg.update(sp.damage0)
     e = np.linalg.pinv(rg.Ei)
     k = PLATE["kn"] + PLATE["ks"]
     assert rel(e[0, 0], k) < 1e-12 and rel(e[1, 1], 2 * k) < 1e-12
     nc = round(PLATE["width"] / 4e-3)  # particles per row of the d = 4 mm lattice
     near = {0, 1, nc, nc - 2, nc - 1, 2 * nc - 1}
-    assert set(solver._perm[rg.particles.astype(np.int64)].tolist()) == near
+    assert set(solver._relaxation.perm[rg.particles.astype(np.int64)].tolist()) == near
 
 
 def _shuffled(sp, seed=1):
@@ -263,8 +264,8 @@ def test_particle_order_does_not_matter(plate_d4):
     mixed, perm = _shuffled(sp)
     a = ExplicitSolver.for_specimen(sp, tolerance=1e-6)
     b = ExplicitSolver.for_specimen(mixed, tolerance=1e-6)
-    np.testing.assert_array_equal(a._layout.cp, b._layout.cp)
-    np.testing.assert_array_equal(a._layout.cq, b._layout.cq)
+    np.testing.assert_array_equal(a._relaxation.layout.cp, b._relaxation.layout.cp)
+    np.testing.assert_array_equal(a._relaxation.layout.cq, b._relaxation.layout.cq)
     assert b.delta_bar() == a.delta_bar() and b.last_sweeps == a.last_sweeps
     np.testing.assert_array_equal(b.displacement(), a.displacement()[perm])
 
