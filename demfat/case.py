@@ -2,11 +2,11 @@
 
 A case file has ``schema_version = 1`` and the tables [case], [specimen], [packing],
 [material], [paris], [loading], [fatigue], [solver] and [output]. Every key is declared once,
-below, with its type, unit, default and admissible range; that declaration drives the parsing,
-the error messages, the defaults written back into results, and docs/case-reference.md (`demfat reference`).
-Every problem is reported as one ``CaseError`` line naming the file and the key.
-The case written back with its defaults is built in ``demfat.case_resolved``, its loading
-spectrum in ``demfat.case_spectrum``.
+below, with its type, unit, default and admissible range; that declaration drives the
+parsing, the error messages, the defaults written back into results, and
+docs/case-reference.md (`demfat reference`). Every problem is reported as one ``CaseError``
+line naming the file and the key. The case written back with its defaults is built in
+``demfat.case_resolved``, its loading spectrum in ``demfat.case_spectrum``.
 """
 
 import dataclasses

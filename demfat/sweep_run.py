@@ -3,8 +3,9 @@
 Each run is one task: the worker checks the case and calls ``demfat.simulation.run_case``,
 which writes ``DIR/runs/<name>-<digest>.h5`` through a temporary file and a rename, so a worker
 killed mid-run leaves only a ``.partial`` file and the scheduler gives the task to another
-worker; once that run has written its result, the killed one's ``.partial`` is removed. By default the runs go to an embedded LocalCluster (one process per core, one thread
-each); ``scheduler = "tcp://HOST:PORT"`` sends them to a running cluster. A rerun skips every
+worker; once that run has written its result, the killed one's ``.partial`` is removed. By
+default the runs go to an embedded LocalCluster (one process per core, one thread each);
+``scheduler = "tcp://HOST:PORT"`` sends them to a running cluster. A rerun skips every
 run whose result is complete and, with ``retry_failed``, runs the failed ones again.
 ``DIR/sweep.json`` records the base case and the failures that left no result file.
 """
