@@ -109,8 +109,9 @@ def main():
     lives = [square, hexagonal, mean]
     if short:
         print(f"stopped before a/b = {A_REL} (left out of the ensemble): {', '.join(short)}")
-    print(f"random ensemble ({len(random)} seeds reaching a/b = {A_REL}): mean N {mean:.6g}, {100 * (mean / theory - 1):+.2f} "
-          f"% of theory ({theory:.6g}), coefficient of variation {100 * cv:.2f} %")
+    print(f"random ensemble ({len(random)} seeds reaching a/b = {A_REL}): mean N {mean:.6g}, "
+          f"{100 * (mean / theory - 1):+.2f} % of theory ({theory:.6g}), coefficient of "
+          f"variation {100 * cv:.2f} %")
     print(f"transferability: square {square:.6g}, hex {hexagonal:.6g}, random mean {mean:.6g}; "
           f"largest / smallest - 1 = {100 * (max(lives) / min(lives) - 1):.2f} %")
     demfat("plot", "crack", *[r["path"] for r in rows[:args.seeds] if "error" not in r],

@@ -287,7 +287,8 @@ def test_external_cluster_and_killed_worker(tmp_path):
         assert not list(runs.glob("*.partial"))
         for row in rows:  # an explicit run that fails at its first equilibrium writes none
             if row["solver.kind"] == "explicit":
-                assert not (out / row["file"]).exists() and "no result written" in row["stop_reason"]
+                assert not (out / row["file"]).exists()
+                assert "no result written" in row["stop_reason"]
             else:
                 assert open_result(out / row["file"]).attrs["status"] == row["status"]
         start = time.perf_counter()
