@@ -115,3 +115,23 @@ def test_full_field_and_low_rank_paths_agree_with_rotation(plate_factory):
     np.testing.assert_allclose(ds_full, ds_ref, atol=1e-9 * scale)
     np.testing.assert_allclose(np.r_[dn_low, ds_low], np.r_[dn_ref[:2], ds_ref[:2]],
                                atol=1e-9 * scale)
+
+
+def test_active_tips_in_another_order_take_the_low_rank_route(plate_factory):
+    """The tips' displacements come from the active update (no solve) whatever order the
+    active contacts changed in: damaged in the order (tip 1, tip 0) and queried as (tip 0,
+    tip 1), they equal the restricted back-substitution's at the same damage, and no
+    back-substitution is done for the query."""
+    sp = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp)
+    tips = np.asarray(sp.tips, np.int64)
+    solver.set_damage(tips[1:], 0.4)
+    solver.set_damage(tips[:1], 0.2)
+    solver._field.at = None  # the query must not reach the back-substitution
+    dn, ds = solver.contact_displacements(tips)
+    del solver._field.at
+    probe = np.concatenate([tips, [tips[0] + 1]])  # not the active set: the restricted solve
+    dn_ref, ds_ref = solver.contact_displacements(probe)
+    scale = np.abs(dn_ref).max()
+    np.testing.assert_allclose(np.r_[dn, ds], np.r_[dn_ref[:2], ds_ref[:2]], rtol=0,
+                               atol=1e-12 * scale)

@@ -157,8 +157,10 @@ class ImplicitSolver:
         if not (isinstance(contacts, np.ndarray) and contacts.dtype == np.int64):
             contacts = np.atleast_1d(np.asarray(contacts, np.int64))
         ids, w, z = self._active.state(self._d)
-        if len(ids) == len(contacts) and (ids == contacts).all():
-            return z[0::2], z[1::2]  # the fatigue loop's query: exactly the active tips
+        if len(ids) == len(contacts):  # the fatigue loop's query: the active tips, any order
+            at = _positions(ids, contacts)
+            if at is not None:
+                return z[0::2][at], z[1::2][at]
         dofs, bn, bs = self._ref.rows(contacts)
         x = self._field.at(dofs.ravel(), self._d).reshape(dofs.shape)
         return (bn * x).sum(1), (bs * x).sum(1)
@@ -188,3 +190,14 @@ class ImplicitSolver:
         r = (k @ x - self._load) / self._scale
         fixed = np.setdiff1d(np.arange(n3), self._ref.free)
         return r[fixed]
+
+
+def _positions(ids, contacts):
+    """Positions of ``contacts`` in ``ids`` (both int64, distinct entries), or None when some
+    contact is not there: the active contacts are kept in the order they changed, which after
+    one tip of several has moved is not the tips' order."""
+    if (ids == contacts).all():
+        return slice(None)
+    order = np.argsort(ids, kind="stable")
+    at = order[np.minimum(np.searchsorted(ids[order], contacts), len(ids) - 1)]
+    return at if (ids[at] == contacts).all() else None
