@@ -31,7 +31,12 @@ import h5py
 import numpy as np
 import tomli_w
 
-CASE = Path(__file__).resolve().parents[1] / "cases" / "inclined_random.toml"
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from demfat.packing import Packing  # noqa: E402
+from demfat.results import open_result  # noqa: E402
+
+CASE = ROOT / "cases" / "inclined_random.toml"
 #: Maximum tangential stress kink of a crack with K_I = K_II (Erdogan & Sih 1963), degrees.
 MTS_KINK = math.degrees(2 * math.atan((1 - math.sqrt(1 + 8)) / 4))
 
@@ -74,20 +79,18 @@ def angle(u, v):
 
 
 def tip_paths(result, crack):
-    """Per tip: (origin, initial direction, polyline) from the result file."""
+    """Per tip: (origin, initial direction, polyline) of ``result`` (a read Result)."""
     start, end = np.asarray(crack["start"]), np.asarray(crack["end"])
     centre = 0.5 * (start + end)
-    with h5py.File(result, "r") as f:
-        lat = f["lattice"]
-        pos, con = lat["positions"][...], lat["contacts"][...]
-        points = pos[con[:, 0]] + lat["normals"][...] * lat["arms"][:, :1]
-        first = f["history/tip_position"][0]
-        out = []
-        for k in range(len(first)):
-            origin = min((start, end), key=lambda e: np.linalg.norm(e - first[k]))
-            e0 = (origin - centre) / np.linalg.norm(origin - centre)
-            bonds = lat["crack_paths"][f"tip{k}"][...]
-            out.append((origin, e0, np.vstack([origin, points[bonds]])))
+    lat = result.lattice
+    points = Packing(lat["positions"], lat["radii"], lat["contacts"], lat["normals"],
+                     lat["arms"], None).contact_points
+    out = []
+    for k, bonds in enumerate(result.crack_paths):
+        first = points[result.history["tip_contact"][0, k]]
+        origin = min((start, end), key=lambda e: np.linalg.norm(e - first))
+        e0 = (origin - centre) / np.linalg.norm(origin - centre)
+        out.append((origin, e0, np.vstack([origin, points[bonds]])))
     return out
 
 
@@ -128,14 +131,13 @@ def run_seed(width, seed, folder, reuse=False):
         case.write_text(text)
         subprocess.run([sys.executable, "-m", "demfat", "run", "-q", str(case), "--output",
                         str(result), "--force"], check=True)
-    with h5py.File(result, "r") as f:
-        row = dict(seed=seed, wall=float(f.attrs["wall_time"]),
-                   reason=str(f.attrs["stop_reason"]),
-                   n=float(f["history/N"][-1]), a_rel=float(f["history/a_rel"][-1]),
-                   discs=len(f["lattice/radii"]))
-        d = float(2 * np.mean(f["lattice/radii"][...]))
+    r = open_result(result, require_complete=False)
+    row = dict(seed=seed, wall=float(r.attrs["wall_time"]), reason=str(r.attrs["stop_reason"]),
+               n=float(r.history["N"][-1]), a_rel=float(r.history["a_rel"][-1]),
+               discs=len(r.lattice["radii"]))
+    d = float(2 * np.mean(r.lattice["radii"]))
     row["tips"] = [measure_tip(o, e, line, d) + (np.linalg.norm(line - o, axis=1).max() / d,)
-                   for o, e, line in tip_paths(result, crack)]
+                   for o, e, line in tip_paths(r, crack)]
     row["last"], row["median"], row["largest"], row["bonds"] = compliance(result)
     return row
 
