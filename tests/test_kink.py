@@ -24,7 +24,7 @@ def straight(origin, degrees, length=12 * D, pieces=24):
 
 def test_maximum_tangential_stress_kink_is_53_1_degrees():
     """Erdogan & Sih (1963) for K_I = K_II: theta = 2 atan((1 - 3) / 4) = -53.13 degrees."""
-    assert abs(kink.MTS_KINK) == pytest.approx(53.130, abs=1e-3)
+    assert abs(kink.MTS_KINK) == pytest.approx(53.130, abs=3.1e-4)  # 53.1301 exactly
 
 
 @pytest.mark.parametrize("start, turn, expected", [
@@ -37,23 +37,23 @@ def test_kink_is_signed_toward_the_plane_normal_to_the_load(start, turn, expecte
     e0 = np.array([math.cos(math.radians(start)), math.sin(math.radians(start))])
     line = np.vstack([origin, straight(origin, start + turn)[1:]])
     k, late = kink.measure_tip(origin, e0, line, D)
-    assert k == pytest.approx(expected, abs=1e-9)
+    assert k == pytest.approx(expected, abs=3e-13)  # measured 8.5e-14 degrees
     off = abs(start + turn) % 180
-    assert late == pytest.approx(min(off, 180 - off), abs=1e-9)
+    assert late == pytest.approx(min(off, 180 - off), abs=4.5e-13)  # measured 1.4e-13
 
 
 def test_path_short_of_the_distance_is_not_measured():
     origin = np.zeros(2)
     line = straight(origin, 0.0, length=8 * D)
     k, late = kink.measure_tip(origin, np.array([1.0, 0.0]), line, D)
-    assert k == pytest.approx(0.0, abs=1e-12) and math.isnan(late)
+    assert k == pytest.approx(0.0, abs=1e-15) and math.isnan(late)
 
 
 def test_leaving_point_is_on_the_circle_within_the_crossing_segment():
     origin = np.zeros(2)
     line = np.array([[0.0, 0.0], [2.0, 0.5], [2.5, 3.5], [6.0, 1.0]]) * D
     p = kink.leaving(line, origin, 3 * D)
-    assert np.linalg.norm(p) == pytest.approx(3 * D, rel=1e-12)
+    assert np.linalg.norm(p) == pytest.approx(3 * D, rel=4e-16)  # measured 1.1e-16
     a, b = line[1], line[2]  # the first segment that leaves the circle
     t = (p - a) @ (b - a) / ((b - a) @ (b - a))
     assert 0 < t < 1 and np.linalg.norm(a + t * (b - a) - p) < 1e-15

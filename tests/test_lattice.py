@@ -134,4 +134,4 @@ def test_active_tips_in_another_order_take_the_low_rank_route(plate_factory):
     dn_ref, ds_ref = solver.contact_displacements(probe)
     scale = np.abs(dn_ref).max()
     np.testing.assert_allclose(np.r_[dn, ds], np.r_[dn_ref[:2], ds_ref[:2]], rtol=0,
-                               atol=1e-12 * scale)
+                               atol=2.5e-15 * scale)  # measured 8.1e-16

@@ -132,6 +132,6 @@ def test_own_secant_of_a_tip_the_other_unloads_onto():
     assert p[0] < -1.0 < p[1]
     p_joint_1, g_joint_1 = p[1], g[1]
     own_secants(tips, springs, d_new, after, da_c, p, g)
-    assert p[0] == pytest.approx(1.0 / (1.0 - d_new[1]), rel=1e-12)
+    assert p[0] == pytest.approx(1.0 / (1.0 - d_new[1]), rel=4e-14)  # measured 1.4e-14
     assert (p[1], g[1]) == (p_joint_1, g_joint_1)
     np.testing.assert_array_equal(springs.d, d_new)
