@@ -123,8 +123,11 @@ def exact_damage(damage0, a_c0, a_c, p, length):
 
 @njit(**JIT)
 def exact_extension(damage0, a_c0, damage, p, length):
-    """Inverse of ``exact_damage``: the a_c at which the damage reaches ``damage`` (Eq. 12)."""
-    target = damage - damage0 + damage_from_crack(a_c0 / length, p)
+    """Inverse of ``exact_damage``: the a_c at which the damage reaches ``damage`` (Eq. 12),
+    at most l_c. Where p has grown since the contact started, Eq. 13 through the current
+    state lies above it (D13(a_c0) > D0) and reaches D = 1 only past a_c = l_c: the crack
+    then crosses the contact, a_c = l_c, before the damage gets there."""
+    target = min(damage - damage0 + damage_from_crack(a_c0 / length, p), 1.0)
     return length * crack_from_damage(target, p)
 
 

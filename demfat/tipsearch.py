@@ -27,6 +27,8 @@ SEARCH_RADIUS = 4.0
 #: Candidates whose force is within this (relative) of the largest tie: a symmetric specimen
 #: makes exact ties, which round-off alone would otherwise decide.
 TIE = 1e-9
+#: A bridge is the next tip when its force is at least this share of the largest ahead.
+BRIDGE_SHARE = 0.1
 
 
 class TipSearch:
@@ -90,15 +92,23 @@ class TipSearch:
         tied to ``TIE`` (the two ends of a symmetric ligament) the one nearest ``old``."""
         near = self.near(old)
         cand = np.setdiff1d(near[damage[near] == 0.0], taken)
+        bridges = cand[:0]
         if direction is not None and len(path) > 1:
             bridges = self.bridges(cand, self.gaps(near, path, np.asarray(direction, float)))
-            tip = self._strongest(solver, bridges, old)
-            if tip is not None:
-                return tip
         if direction is not None and len(cand):
             ahead = (self.points[cand] - self.points[old]) @ np.asarray(direction, float)
             cand = cand[ahead >= -self.slack]
-        return self._strongest(solver, cand, old)
+        front = self._strongest(solver, cand, old)
+        bridge = self._strongest(solver, bridges, old)
+        if bridge is None or front is None:
+            return front if bridge is None else bridge
+        forces = self._forces(solver, np.array([bridge, front]))
+        return bridge if forces[0] >= BRIDGE_SHARE * forces[1] else front
+
+    def _forces(self, solver, contacts):
+        """Normal forces k_n delta_n of ``contacts`` (tension positive), N."""
+        dn, _ = solver.contact_displacements(contacts)
+        return self.kn[contacts] * dn
 
     def _strongest(self, solver, cand, old):
         """The contact of ``cand`` of largest tensile normal force (ties: nearest ``old``);

@@ -236,10 +236,12 @@ def _position(path):
 
 def test_a_bond_bridging_the_broken_facets_is_the_next_tip(inclined):
     """A straight cut through a random packing with one crossed bond left intact: that bond
-    (the bridge between its neighbours' facets) is the next tip before a more stretched bond
-    ahead; with no bond skipped the cut has no bridge (guards the continuity of the crack)."""
+    (the bridge between its neighbours' facets) is the next tip before a stronger bond
+    ahead, when its force is at least BRIDGE_SHARE of that bond's, and not below (a bridge
+    that carries almost nothing would hold a tip that sheds no energy); with no bond skipped
+    the cut has no bridge (guards the continuity of the crack)."""
     from demfat.cracks import crossings
-    from demfat.tipsearch import TipSearch
+    from demfat.tipsearch import BRIDGE_SHARE, TipSearch
 
     pk = inclined.packing
     x0, y0, x1, y1 = outline(pk)
@@ -257,10 +259,13 @@ def test_a_bond_bridging_the_broken_facets_is_the_next_tip(inclined):
     assert not len(search.bridges(near, search.gaps(near, cut, e)))
     skipped, path = int(cut[-3]), np.delete(cut, -3)
     old = int(path[-1])
-    opening = np.zeros(pk.n_contacts)
-    opening[search.near(old)] = 2.0
-    opening[skipped] = 1.0
     damage = np.zeros(pk.n_contacts)
     damage[path] = 1.0
-    assert search.next_tip(_Tension(opening), damage, old, [], e, path) == skipped
-    assert search.next_tip(_Tension(opening), damage, old, [], e) != skipped
+    kn = inclined.kn
+    for share, expected in ((2 * BRIDGE_SHARE, True), (0.5 * BRIDGE_SHARE, False)):
+        force = np.zeros(pk.n_contacts)  # N: the bridge's force a share of the others'
+        force[search.near(old)] = 2.0
+        force[skipped] = 2.0 * share
+        tension = _Tension(force / kn)
+        assert (search.next_tip(tension, damage, old, [], e, path) == skipped) == expected
+        assert search.next_tip(tension, damage, old, [], e) != skipped

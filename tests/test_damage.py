@@ -55,3 +55,27 @@ def test_paper_rates_by_hand():
     assert rate_a[0] == pytest.approx(c * (g_hand * e) ** (m / 2))
     assert rate_d[0] == pytest.approx(rate_a[0] * (1 + p_hand) / (d * (1 + p_hand * 0.25) ** 2))
     assert released_energy(d_prev, f_prev, d_cur, f_cur) == pytest.approx(g_hand * da_c)
+
+
+def test_a_tip_whose_p_grew_lands_when_its_crack_crosses_the_contact():
+    """Consistent scheme, a tip whose p grew since its contact started (Eq. 13 through its
+    state lies above it: D13(a_c0) > D0, so D = 1 lies past a_c = l_c): the landing is at
+    a_c = l_c, one finite increment dN = (l_c - a_c0) / (da/dN), not "no positive increment".
+    Guards the bound 0 <= a_c <= l_c of the shifted Eq. 13 (``exact_extension``)."""
+    from demfat.damage import consistent_increment, exact_extension
+
+    length, p, a_c0, d0 = 1e-3, 111.0, 0.5e-3, 0.95  # D13(a_c0) = 0.991 > D0
+    assert damage_from_crack(a_c0 / length, p) > d0
+    assert exact_extension(d0, a_c0, 1.0, p, length) == length
+    g, modulus, c, m = np.array([3.0]), 10e9, 1e-12, 1.25
+    rate = paris_rate(g[0], modulus, c, m, 1.0)
+    dn, d_new, da_c, lands = consistent_increment(
+        np.array([a_c0]), np.array([d0]), np.array([p]), g, np.array([length]), modulus, c, m,
+        1.0, 1.0, np.inf)
+    assert lands[0] and dn == pytest.approx((length - a_c0) / rate, rel=1e-12)
+    assert a_c0 + da_c[0] == pytest.approx(length, rel=1e-12)
+    # Where Eq. 13 through the state reaches D = 1 inside the contact, Eq. 12 as before.
+    d_low = 0.995
+    x = crack_from_damage(1.0 - d_low + damage_from_crack(a_c0 / length, p), p)
+    assert exact_extension(d_low, a_c0, 1.0, p, length) == pytest.approx(length * x, rel=1e-14)
+    assert length * x < length

@@ -82,18 +82,22 @@ def _cycles_to_first_break(sp, scheme, cap, rtol):
 
 def test_observed_orders_of_convergence(plate_factory):
     """N at tip 0's first break against the step cap, on interacting tips. Observed: "paper"
-    first order (0.7 - 1), "consistent" about first order too but with an error some 500 to
-    1500 times smaller (the part inside one contact is exact; the coupling of the tips through
-    p remains)."""
+    first order (0.7 - 1), "consistent" first order too but with an error some thousands of
+    times smaller (the part inside one contact is exact; the coupling of the tips through p
+    remains). Below a cap of 0.025 the consistent error (1e-5 and less) is no longer smooth in
+    the cap: whether the landing comes at D = 1 or where the crack crosses the contact
+    (a_c = l_c) changes from one cap to the next."""
     sp = _asymmetric_plate(plate_factory)
     reference = _cycles_to_first_break(sp, "consistent", 0.002, 1e-12)
-    caps = np.array([0.1, 0.05, 0.025, 0.0125])
-    err = {s: np.array([abs(_cycles_to_first_break(sp, s, c, r) / reference - 1) for c in caps])
-           for s, r in (("paper", 1e-3), ("consistent", 1e-12))}
-    order = {s: np.polyfit(np.log(caps), np.log(e), 1)[0] for s, e in err.items()}
+    caps = {"paper": np.array([0.1, 0.05, 0.025, 0.0125]),
+            "consistent": np.array([0.2, 0.1, 0.05, 0.025])}
+    err = {s: np.array([abs(_cycles_to_first_break(sp, s, c, r) / reference - 1)
+                        for c in caps[s]]) for s, r in (("paper", 1e-3), ("consistent", 1e-12))}
+    order = {s: np.polyfit(np.log(caps[s]), np.log(e), 1)[0] for s, e in err.items()}
     assert 0.6 < order["paper"] < 1.3, order
     assert 0.8 < order["consistent"] < 2.5, order
-    assert np.all(err["consistent"] < err["paper"] / 300), err
+    # at the caps both take (0.1, 0.05, 0.025)
+    assert np.all(err["consistent"][1:] < err["paper"][:3] / 300), err
 
 
 class _ParallelSprings:
