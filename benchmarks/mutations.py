@@ -34,7 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: What a copy needs to run the suite: the package, its tests and cases, the pytest settings
 #: (pyproject.toml) and what the README tests read.
-COPIED = ("demfat", "tests", "cases", ".ci", "pyproject.toml", "README.md")
+COPIED = ("demfat", "tests", "cases", "benchmarks", ".ci", "pyproject.toml", "README.md")
 #: Test files in order of cost, so that a caught error stops the suite early.
 ORDER = ("test_damage.py", "test_contact.py", "test_theory.py", "test_tip_rule.py",
          "test_energy.py", "test_compliance.py", "test_lattice.py", "test_linalg.py",

@@ -6,7 +6,6 @@ import numpy as np
 from demfat import ahead, schemes, stepping
 from demfat.errors import SingularStiffness
 from demfat.linalg import DET_MIN
-from demfat.schemes import FinalFracture
 
 #: A tip whose damage comes within this of 1 after a step is broken (round-off of the landing).
 BREAK_TOLERANCE = 1e-9
@@ -50,7 +49,7 @@ def compiled_steps(loop, history):
         if event in (stepping.UNSTABLE, stepping.SINGULAR):  # the last step's damage
             loop.solver.set_damage(t.tips, t.D)
         if event == stepping.UNSTABLE:
-            raise FinalFracture(schemes.unstable_reason(t, loop.solver, t.p, t.g))
+            raise schemes.unstable(t, loop.solver, t.p, t.g)
         if event == stepping.SINGULAR:
             raise SingularStiffness("stiffness matrix became singular: part of the "
                                     "specimen is free to move (tip update)")

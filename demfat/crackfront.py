@@ -3,7 +3,9 @@
 
 A crack is the union of the facets of its broken bonds. Two cracks *coalesce* when a facet a
 tip has just broken shares an end point with a broken facet of another crack: their cells
-meet there, so the two sets of faces form one connected crack. A tip runs *through* when the
+meet there, so the two sets of faces form one connected crack. They coalesce too when a
+tip's contact within the search radius of another crack's faces can no longer shed load: the
+ligament between the two cracks then fails at once. A tip runs *through* when the
 bond it has just broken holds a particle of the free boundary (centre within one mean
 diameter of the outline) at least two mean diameters from where the tip started.
 """
@@ -77,6 +79,21 @@ class CrackFronts:
         if far and self.boundary[ends].any():
             return self._event(n_cycles, "through", k, crack, -1, contact)
         return None
+
+    def ligament(self, k, contact, n_cycles):
+        """Tip k's ``contact`` can no longer shed load, so the ligament it holds fails at once
+        (final fracture). When a broken bond of another crack lies within the tip search
+        radius of it, that ligament is the one between the two cracks, and its failure joins
+        them: returns the coalescence Event (the other crack: that of the nearest such bond),
+        or None."""
+        crack = int(self.tip_crack[k])
+        near = self.search.near(contact)
+        others = near[(self.owner[near] >= 0) & (self.owner[near] != crack)]
+        if not len(others):
+            return None
+        gap = np.linalg.norm(self.points[others] - self.points[contact], axis=1)
+        other = int(self.owner[others[np.argmin(gap)]])
+        return self._event(n_cycles, "coalescence", k, crack, other, contact)
 
     def _event(self, n_cycles, kind, k, crack, other, contact):
         event = Event(float(n_cycles), kind, int(k), crack, other, int(contact),

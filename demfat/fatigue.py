@@ -163,7 +163,9 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
         status, reason = "complete", loop.run(history, resume)
     except SolverFailure as exc:
         status, reason = "failed", str(exc)
-    except (FinalFracture, SpectrumStop) as exc:
+    except FinalFracture as exc:
+        status, reason = "complete", _fracture_reason(loop, exc)
+    except SpectrumStop as exc:
         status, reason = "complete", str(exc)
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"
@@ -326,6 +328,18 @@ class _Loop:
         start_contacts(t, self.solver, ends, self.s.d1)
         self.consistent.reset()
         return None
+
+
+def _fracture_reason(loop, exc):
+    """The stop reason of a final fracture; a coalescence where the ligament that fails is the
+    one between the failing tip's crack and another (``CrackFronts.ligament``)."""
+    if exc.tip is None:
+        return str(exc)
+    t = loop.t
+    event = loop.fronts.ligament(exc.tip, int(t.tips[exc.tip]), t.n_cycles)
+    if event is None:
+        return str(exc)
+    return f"{_event_reason(event)}, the ligament between them failing ({exc})"
 
 
 def _event_reason(event):

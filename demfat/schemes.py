@@ -35,14 +35,29 @@ MIN_MEASURED_DD = 1e-3
 
 
 class FinalFracture(Exception):
-    """A tip's contact no longer sheds force as it is damaged: the ligament fails."""
+    """A tip's contact no longer sheds force as it is damaged: the ligament fails. ``tip``:
+    the index of that tip, None when no single tip is inadmissible."""
+
+    def __init__(self, reason, tip=None):
+        super().__init__(reason)
+        self.tip = tip
+
+
+def unstable_tip(p, g):
+    """The first tip whose p or G is inadmissible (p <= -1, G <= 0 or not finite), or None."""
+    bad = np.flatnonzero(~(np.isfinite(p) & np.isfinite(g) & (g > 0) & (p > -1)))
+    return int(bad[0]) if len(bad) else None
+
+
+def unstable(tips, solver, p, g):
+    """The FinalFracture of a step with the tips' ``p`` and ``g``."""
+    return FinalFracture(unstable_reason(tips, solver, p, g), unstable_tip(p, g))
 
 
 def unstable_reason(tips, solver, p, g):
     """Why Sec. 3.2 stops applying: the tip whose p or G is inadmissible, or none."""
-    bad = np.flatnonzero(~(np.isfinite(p) & np.isfinite(g) & (g > 0) & (p > -1)))
-    if len(bad):
-        k = int(bad[0])
+    k = unstable_tip(p, g)
+    if k is not None:
         reason = (f"final fracture: the force of tip {k}'s contact ({tips.tips[k]}) no "
                   f"longer drops as its damage grows (p = {p[k]:.4g}, G = {g[k]:.4g} "
                   "J/m^2); the remaining ligament cannot shed load and Sec. 3.2 does not "
@@ -81,7 +96,7 @@ def paper(tips, solver, s, blocks=None):
         p, g, d_new, da_c, _ = blocks.spread(tips, out[3], out[4], p=out[1], g=out[2])
         out = (out[0], p, g, d_new, da_c)
     if not out[0] >= 0:
-        raise FinalFracture(unstable_reason(tips, solver, out[1], out[2]))
+        raise unstable(tips, solver, out[1], out[2])
     return out + (None,)
 
 
@@ -156,7 +171,7 @@ class Consistent:
         for attempt in range(12):
             dn, d_new, da_c, lands = _increment(tips, p_use, g_use, dn_target, s, blocks)
             if not dn >= 0:
-                raise FinalFracture(unstable_reason(tips, solver, p_use, g_use))
+                raise unstable(tips, solver, p_use, g_use)
             d_new[lands] = 1.0
             solver.set_damage(tips.tips, d_new)
             force, delta, k0 = tips.measure(solver, d_new)
@@ -170,7 +185,7 @@ class Consistent:
             err = max(np.max(np.abs(g_new - g_use) / g_use),
                       np.max(np.abs(p_new - p_use) / (1.0 + np.abs(p_use))))
             if not np.isfinite(err) or np.any(p_new <= -1.0):
-                raise FinalFracture(unstable_reason(tips, solver, p_new, g_new))
+                raise unstable(tips, solver, p_new, g_new)
             if attempt == 0:
                 first_err = err
             if err <= s.rtol:

@@ -168,6 +168,43 @@ def test_crack_meeting_crack_is_a_coalescence_event():
     assert (event.kind, event.other) == ("through", -1)
 
 
+def test_a_ligament_failing_beside_another_crack_is_a_coalescence():
+    """A tip whose contact can no longer shed load (final fracture) within the search radius
+    (4 d) of another crack's broken bonds: the ligament between the two cracks fails, a
+    coalescence event naming both; farther than that, or near its own crack only, none."""
+    from demfat.crackfront import CrackFronts
+    from demfat.fatigue import _fracture_reason
+    from demfat.schemes import FinalFracture
+    from demfat.tipsearch import TipSearch
+
+    sp = _square("[[crack]]\nstart = [0, 0.010]\nend = [0.008, 0.010]\n"
+                 "[[crack]]\nstart = [0.020, 0.012]\nend = [0.010, 0.012]\n")
+    points = sp.packing.contact_points
+
+    def bond_at(x, y):
+        return int(np.argmin(np.linalg.norm(points - [x, y], axis=1)))
+
+    fronts = CrackFronts(sp, TipSearch(sp))
+    # 1.5 mm below crack 1's faces, 2.5 mm past crack 0's end
+    event = fronts.ligament(0, bond_at(0.0105, 0.0105), 150.0)
+    assert (event.kind, event.tip, event.crack, event.other, event.n_cycles) == (
+        "coalescence", 0, 0, 1, 150.0)
+    assert fronts.events == [event]
+    fronts = CrackFronts(sp, TipSearch(sp))
+    assert fronts.ligament(0, bond_at(0.0045, 0.0035), 150.0) is None  # 8 mm below crack 1
+    assert fronts.ligament(1, bond_at(0.0155, 0.0145), 150.0) is None  # its own crack only
+
+    class Loop:  # the fatigue loop's parts the reason reads
+        t = type("Tips", (), dict(tips=np.array([bond_at(0.0105, 0.0105), 0]),
+                                  n_cycles=150.0))()
+        fronts = CrackFronts(sp, TipSearch(sp))
+
+    reason = _fracture_reason(Loop, FinalFracture("final fracture: tip 0", tip=0))
+    assert reason.startswith("coalescence: tip 0 (crack 0) met crack 1 at N = 150"), reason
+    assert _fracture_reason(Loop, FinalFracture("final fracture: none")) == \
+        "final fracture: none"
+
+
 def test_initiation_starts_on_the_most_stretched_bond_of_its_box():
     """A crack that initiates takes the bond of largest tensile normal force in its box
     (uniform tension: a vertical bond), with that bond's facet as its direction."""
