@@ -143,19 +143,27 @@ def test_tip_search_leaves_out_the_bonds_behind_the_tip():
     assert search.next_tip(solver, damage, old, [], None) == behind[0]
 
 
+def _two_edge_cracks(y1, x1):
+    """The square test plate with crack 0 from the left edge to x = 8 mm at y = 10 mm and
+    crack 1 from the right edge to ``x1`` at ``y1`` (m); returns it and the function giving
+    the bond whose contact point is nearest (x, y)."""
+    sp = _square("[[crack]]\nstart = [0, 0.010]\nend = [0.008, 0.010]\n"
+                 f"[[crack]]\nstart = [0.020, {y1}]\nend = [{x1}, {y1}]\n")
+    points = sp.packing.contact_points
+
+    def bond_at(x, y):
+        return int(np.argmin(np.linalg.norm(points - [x, y], axis=1)))
+
+    return sp, bond_at
+
+
 def test_crack_meeting_crack_is_a_coalescence_event():
     """A tip that breaks a bond whose facet touches another crack's broken facet ends in a
     coalescence event naming both cracks; one that reaches the free edge ends 'through'."""
     from demfat.crackfront import CrackFronts
     from demfat.tipsearch import TipSearch
 
-    sp = _square("[[crack]]\nstart = [0, 0.010]\nend = [0.008, 0.010]\n"
-                 "[[crack]]\nstart = [0.020, 0.011]\nend = [0.008, 0.011]\n")
-    points = sp.packing.contact_points
-
-    def bond_at(x, y):
-        return int(np.argmin(np.linalg.norm(points - [x, y], axis=1)))
-
+    sp, bond_at = _two_edge_cracks(0.011, 0.008)
     fronts = CrackFronts(sp, TipSearch(sp))
     assert fronts.broken(0, int(sp.tips[0]), 10.0) is None  # ahead on its own line
     # the bond between the discs at (8.5, 10.5) and (9.5, 10.5) mm: its facet runs from
@@ -177,13 +185,7 @@ def test_a_ligament_failing_beside_another_crack_is_a_coalescence():
     from demfat.schemes import FinalFracture
     from demfat.tipsearch import TipSearch
 
-    sp = _square("[[crack]]\nstart = [0, 0.010]\nend = [0.008, 0.010]\n"
-                 "[[crack]]\nstart = [0.020, 0.012]\nend = [0.010, 0.012]\n")
-    points = sp.packing.contact_points
-
-    def bond_at(x, y):
-        return int(np.argmin(np.linalg.norm(points - [x, y], axis=1)))
-
+    sp, bond_at = _two_edge_cracks(0.012, 0.010)
     fronts = CrackFronts(sp, TipSearch(sp))
     # 1.5 mm below crack 1's faces, 2.5 mm past crack 0's end
     event = fronts.ligament(0, bond_at(0.0105, 0.0105), 150.0)
