@@ -35,7 +35,7 @@ from demfat.compiled_steps import (BREAK_TOLERANCE, compiled_steps, step_columns
                                    tip_columns)
 from demfat.crackfront import CrackFronts, initiate
 from demfat.blocks import Blocks, SpectrumStop
-from demfat.errors import SolverFailure
+from demfat.errors import SingularStiffness, SolverFailure
 from demfat.schemes import FinalFracture
 from demfat.tips import TipState, init_partial, start_contacts
 from demfat.tipsearch import TipSearch
@@ -141,8 +141,9 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     ``on_records(dict of arrays)`` receives the history in blocks of rows; ``on_progress(steps,
     N, a_rel)`` is called every few hundred steps; ``should_stop()``, if given, after every
     step. Ctrl-C (KeyboardInterrupt) or ``should_stop()`` ends the run with status
-    "interrupted"; a solver failure ends it with status "failed". Rows computed before either
-    are delivered. ``on_tip_move(bonds broken since the start, N, mean a (m), solver)`` is
+    "interrupted"; a solver failure ends it with status "failed", except a stiffness that
+    becomes singular as the cracks grow: the specimen has come apart, a final fracture
+    (status "complete"). Rows computed before either are delivered. ``on_tip_move(bonds broken since the start, N, mean a (m), solver)`` is
     called after each tip move, with the solver at the new tips' start.
 
     ``on_state(arrays, attrs)`` (``demfat.loopstate.capture``) receives the loop's state
@@ -161,6 +162,8 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     start = time.perf_counter()
     try:
         status, reason = "complete", loop.run(history, resume)
+    except SingularStiffness as exc:  # the cracks have cut the specimen through
+        status, reason = "complete", f"final fracture: the specimen came apart ({exc})"
     except SolverFailure as exc:
         status, reason = "failed", str(exc)
     except FinalFracture as exc:

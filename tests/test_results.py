@@ -14,7 +14,7 @@ import tomllib
 
 from conftest import CASES, PLATE, history, run_cli
 from demfat.case import load_case
-from demfat.errors import SingularStiffness
+from demfat.errors import NotConverged, SingularStiffness
 from demfat.fatigue import HISTORY
 from demfat.results import FORMAT, FORMAT_VERSION, _read_text
 from demfat import simulation
@@ -139,24 +139,46 @@ def test_sigint_from_the_shell(tmp_path):
     assert not list(tmp_path.glob("sig.h5.*.partial"))
 
 
-def test_singular_stiffness_marks_the_result_failed(tmp_path, monkeypatch):
+def _failing_at_first_tip_move(monkeypatch, error):
+    """Solvers whose first commit (the first tip move) raises ``error``."""
     real = simulation.make_solver
 
     def failing(kind, specimen, *options):
         solver = real(kind, specimen, *options)
 
         def commit():
-            raise SingularStiffness("stiffness matrix became singular (test)")
+            raise error
 
         solver.commit = commit
         return solver
 
     monkeypatch.setattr(simulation, "make_solver", failing)
+
+
+def test_a_solver_failure_in_the_loop_marks_the_result_failed(tmp_path, monkeypatch):
+    """A solve that cannot be completed during the run: status failed, its reason and the
+    rows computed before it in the result."""
+    _failing_at_first_tip_move(monkeypatch, NotConverged("did not converge (test)"))
     out = tmp_path / "fail.h5"
     summary = simulation.run_case(load_case(CASES / "smoke.toml"), out)
     assert summary.status == "failed"
     h = history(out)
-    assert h["attrs"]["status"] == "failed" and "singular" in h["attrs"]["stop_reason"]
+    assert h["attrs"]["status"] == "failed" and "converge" in h["attrs"]["stop_reason"]
+    assert len(h["N"]) > 1
+
+
+def test_a_stiffness_singular_as_the_cracks_grow_is_a_final_fracture(tmp_path, monkeypatch):
+    """The cracks cut the specimen through (its stiffness singular after a tip move): the run
+    is complete, its stop reason a final fracture naming the singular stiffness."""
+    _failing_at_first_tip_move(
+        monkeypatch, SingularStiffness("stiffness matrix became singular (test)"))
+    out = tmp_path / "apart.h5"
+    summary = simulation.run_case(load_case(CASES / "smoke.toml"), out)
+    assert summary.status == "complete"
+    h = history(out)
+    reason = h["attrs"]["stop_reason"]
+    assert h["attrs"]["status"] == "complete", reason
+    assert reason.startswith("final fracture: the specimen came apart") and "singular" in reason
     assert len(h["N"]) > 1
 
 
