@@ -16,6 +16,7 @@ import atexit
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -66,7 +67,11 @@ def start():
     global _process
     if _process is not None or all(_cached(kernel) for kernel, _ in _kernels()):
         return
+    # Started in the folder that holds this package, so that ``-m`` imports this very copy
+    # (numba keys its cache by the source file): from a checkout's root, where a user who
+    # installed the package runs the README's command, it would import the checkout's.
     _process = subprocess.Popen([sys.executable, "-m", "demfat.ahead"],
+                                cwd=Path(__file__).resolve().parents[1],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     atexit.register(_stop)

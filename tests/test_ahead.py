@@ -52,3 +52,42 @@ def test_nothing_starts_where_the_cache_holds_the_kernels():
     ahead.start()
     assert ahead._process is None
     ahead.wait()
+
+
+def test_the_second_process_imports_this_copy_of_the_package(tmp_path, monkeypatch):
+    """Started from a folder holding another copy of demfat (a checkout's root, where the
+    README's command runs after `pip install .`), the second process still imports the copy
+    the run imported: numba keys its cache by the source file, so kernels compiled from the
+    other copy would be compiled again by the run."""
+    import subprocess
+    import sys
+
+    import demfat
+
+    decoy = tmp_path / "demfat"
+    decoy.mkdir()
+    (decoy / "__init__.py").write_text("")
+    seen = {}
+
+    class Recorder:
+        def __init__(self, args, **kwargs):
+            seen.update(kwargs, args=args)
+
+        def poll(self):
+            return 0
+
+        def wait(self):
+            return 0
+
+    monkeypatch.chdir(tmp_path)
+    popen = subprocess.Popen
+    monkeypatch.setattr(subprocess, "Popen", Recorder)
+    monkeypatch.setattr(ahead, "_cached", lambda kernel: False)
+    monkeypatch.setattr(ahead, "_process", None)
+    ahead.start()
+    monkeypatch.setattr(subprocess, "Popen", popen)
+    assert seen["args"][1:] == ["-m", "demfat.ahead"]
+    where = subprocess.run([sys.executable, "-c", "import demfat; print(demfat.__file__)"],
+                           cwd=seen.get("cwd"), capture_output=True, text=True, check=True)
+    assert where.stdout.strip() == demfat.__file__
+    ahead.wait()
