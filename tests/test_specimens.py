@@ -209,18 +209,31 @@ def _life_against_theory(tmp_path, name, rows):
 @pytest.mark.parametrize("name", ["sent_hex", "mt_hex", "ct_hex"])
 def test_astm_life_against_k(tmp_path, name):
     """SENT, M(T), C(T) on hex packings with 50 particles across the ligament at a_rel = 0.5:
-    N within 3 % of the Paris integration of each K solution there (measured -0.38 %,
-    -1.67 %, -1.96 %)."""
+    N within 3 % of the Paris integration of each K solution there (measured -0.75 %,
+    -1.85 %, -2.34 %)."""
     dn, _ = _life_against_theory(tmp_path, name, {0.5})
     assert abs(dn[0.5]) < 0.03
 
 
 @pytest.mark.slow
 def test_dent_hex_d1(tmp_path):
-    """The paper's DENT plate on a hex packing, d = 1 mm: N at a/b = 0.5 and 0.8 within 3 %
-    of Eq. 17-20 (measured +0.24 %, +0.70 %)."""
+    """The paper's DENT plate on a hex packing, d = 1 mm (consistent scheme): N at a/b = 0.5
+    and 0.8 within 3 % of Eq. 17-20 (measured -0.14 %, +0.33 %) and within 0.5 % of its own
+    `compare compliance` (measured +0.42 %, +0.40 %; run to a/b = 0.85 so that the compliance
+    integration, which ends at the last bond broken, covers 0.8)."""
+    from demfat.compare import compare_compliance
+    from demfat.results import open_result
+
     dn, _ = _life_against_theory(tmp_path, "plate_hex_d1", {0.5, 0.8})
     assert abs(dn[0.5]) < 0.03 and abs(dn[0.8]) < 0.03
+    case = tmp_path / "hex085.toml"
+    case.write_text((CASES / "plate_hex_d1.toml").read_text().replace(
+        "a_rel_max = 0.8", "a_rel_max = 0.85"))
+    out = tmp_path / "hex085.h5"
+    assert run_cli("run", case, "-q", "-o", out, timeout=3600).returncode == 0
+    _, dem, _ = compare_compliance(open_result(out), write=False)
+    rows = {round(r.a_rel, 2): r.dn_rel for r in dem.rows}
+    assert abs(rows[0.5]) < 0.005 and abs(rows[0.8]) < 0.005, rows
 
 
 def test_polygon_case_reads_back():
