@@ -143,8 +143,9 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     step. Ctrl-C (KeyboardInterrupt) or ``should_stop()`` ends the run with status
     "interrupted"; a solver failure ends it with status "failed", except a stiffness that
     becomes singular as the cracks grow: the specimen has come apart, a final fracture
-    (status "complete"). Rows computed before either are delivered. ``on_tip_move(bonds broken since the start, N, mean a (m), solver)`` is
-    called after each tip move, with the solver at the new tips' start.
+    (status "complete"). Rows computed before either are delivered. ``on_tip_move(bonds
+    broken since the start, N, mean a (m), solver)`` is called after each tip move, with the
+    solver at the new tips' start.
 
     ``on_state(arrays, attrs)`` (``demfat.loopstate.capture``) receives the loop's state
     between two steps, after the history rows up to it have gone to ``on_records``: at the

@@ -17,7 +17,9 @@ then stay intact behind the tip and hold the faces together (bridges, docs/packi
 *bridge*, an intact contact whose centre-to-centre segment crosses the gap between two broken
 facets of the tip's path near the tip (the path's facets in order along the crack direction,
 each gap the segment between their nearest end points), is the next tip before any other: the
-bridge of largest tensile normal force.
+bridge of largest tensile normal force, unless it carries less than ``BRIDGE_SHARE`` of the
+largest force ahead (such a bridge holds the faces with almost nothing, and a tip on it sheds
+almost no energy while the other tips grow; docs/cracks.md).
 """
 
 import numpy as np
@@ -88,8 +90,9 @@ class TipSearch:
         """Intact contact (D = 0, not in ``taken``) of largest tensile normal force
         k_n delta_n near contact ``old`` and not behind it along the unit crack ``direction``
         (None: any side); None when no candidate is in tension. A bridge of the broken
-        ``path`` (the tip's contacts, ``old`` last) in tension comes first. Of candidates
-        tied to ``TIE`` (the two ends of a symmetric ligament) the one nearest ``old``."""
+        ``path`` (the tip's contacts, ``old`` last) in tension comes first when its force is
+        at least ``BRIDGE_SHARE`` of that contact's. Of candidates tied to ``TIE`` (the two
+        ends of a symmetric ligament) the one nearest ``old``."""
         near = self.near(old)
         cand = np.setdiff1d(near[damage[near] == 0.0], taken)
         bridges = cand[:0]
@@ -98,28 +101,22 @@ class TipSearch:
         if direction is not None and len(cand):
             ahead = (self.points[cand] - self.points[old]) @ np.asarray(direction, float)
             cand = cand[ahead >= -self.slack]
-        front = self._strongest(solver, cand, old)
-        bridge = self._strongest(solver, bridges, old)
-        if bridge is None or front is None:
-            return front if bridge is None else bridge
-        forces = self._forces(solver, np.array([bridge, front]))
-        return bridge if forces[0] >= BRIDGE_SHARE * forces[1] else front
-
-    def _forces(self, solver, contacts):
-        """Normal forces k_n delta_n of ``contacts`` (tension positive), N."""
-        dn, _ = solver.contact_displacements(contacts)
-        return self.kn[contacts] * dn
+        front, force = self._strongest(solver, cand, old)
+        bridge, bridge_force = self._strongest(solver, bridges, old)
+        if bridge is not None and bridge_force >= BRIDGE_SHARE * force:
+            return bridge
+        return front
 
     def _strongest(self, solver, cand, old):
-        """The contact of ``cand`` of largest tensile normal force (ties: nearest ``old``);
-        None when none is in tension."""
+        """The contact of ``cand`` of largest tensile normal force k_n delta_n (ties: nearest
+        ``old``) and that force (N); (None, 0) when none is in tension."""
         if not len(cand):
-            return None
+            return None, 0.0
         dn, _ = solver.contact_displacements(cand)
         fn = self.kn[cand] * dn
         top = float(fn.max())
         if not top > 0:
-            return None
+            return None, 0.0
         tied = np.flatnonzero(fn >= top * (1 - TIE))
         distance = np.linalg.norm(self.points[cand[tied]] - self.points[old], axis=1)
-        return int(cand[tied[np.argmin(distance)]])
+        return int(cand[tied[np.argmin(distance)]]), top
