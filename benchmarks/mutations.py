@@ -78,6 +78,12 @@ MUTATIONS = (
     Mutation("d2", "next tip: the nearest intact contact instead of the largest tensile force", (
         ("demfat/tipsearch.py", "        tied = np.flatnonzero(fn >= top * (1 - TIE))\n",
          "        tied = np.flatnonzero(fn > 0)\n", 1),)),
+    Mutation("d3", "a bridge is the next tip however small its force (the share rule dropped)", (
+        ("demfat/tipsearch.py", "BRIDGE_SHARE = 0.1", "BRIDGE_SHARE = 0.0", 1),)),
+    Mutation("f", "consistent scheme: the crack extension past l_c (the landing bound dropped)", (
+        ("demfat/damage.py",
+         "    target = min(damage - damage0 + damage_from_crack(a_c0 / length, p), 1.0)",
+         "    target = damage - damage0 + damage_from_crack(a_c0 / length, p)", 1),)),
     Mutation("e", "p from the wrong pair of points: (0, 0) and (delta_i, F_i), the triangle's "
                   "other side, in place of (delta_i-1, F_i-1) and (delta_i, F_i) (Sec. 3.2 a), "
                   "in all four places p is measured", (
