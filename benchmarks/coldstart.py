@@ -8,8 +8,14 @@ variant: median wall time and median CPU time (user + sys of the child) of the c
 runs, the load average before and after, and whether the HDF5 history datasets of the two
 variants' results are equal bit for bit (else their largest relative difference).
 
+With ``--installed`` each variant is first installed (``pip install --no-deps --target``) into
+a folder of its own and run from there with the checkout's root as the working folder, as
+the README's command runs after ``pip install .``: ``python -P`` keeps the working folder,
+which holds another copy of the package, off the run's path. Without it, each variant runs
+from its own source folder.
+
     python benchmarks/coldstart.py [--baseline main] [--case cases/plate_d2.toml]
-                                   [--cold 3] [--warm 5]
+                                   [--cold 3] [--warm 5] [--installed]
 """
 
 import argparse
@@ -27,19 +33,29 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed_run(source, case, out, cache):
-    """One ``python -m demfat run`` of ``case`` with the package at ``source``; returns
-    (wall s, user + sys s of the child)."""
+def timed_run(source, case, out, cache, cwd=None):
+    """One ``python -m demfat run`` of ``case`` with the package at ``source``, from ``cwd``
+    (default ``source``; another folder with ``python -P``); returns (wall s, user + sys s
+    of the child)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(source))
+    python = [sys.executable] if cwd is None else [sys.executable, "-P"]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "demfat", "run", str(case), "-o", str(out),
-                    "--force", "--quiet"], env=env, cwd=source, check=True,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(python + ["-m", "demfat", "run", str(case), "-o", str(out), "--force",
+                             "--quiet"], env=env, cwd=source if cwd is None else cwd,
+                   check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, cpu
+
+
+def install(source, target):
+    """The package at ``source`` installed, without its dependencies, into ``target``."""
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                    "--target", str(target), str(source)], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return target
 
 
 def history_difference(first, second):
@@ -69,6 +85,8 @@ def main():
     parser.add_argument("--case", default="cases/plate_d2.toml")
     parser.add_argument("--cold", type=int, default=3, help="cold runs per variant")
     parser.add_argument("--warm", type=int, default=5, help="warm runs per variant")
+    parser.add_argument("--installed", action="store_true",
+                        help="install each variant and run it from the checkout's root")
     args = parser.parse_args()
     case = (ROOT / args.case).resolve()
     with tempfile.TemporaryDirectory(prefix="coldstart-") as tmp:
@@ -78,16 +96,23 @@ def main():
                         args.baseline], check=True)
         try:
             variants = {"baseline": base, "tree": ROOT}
+            cwd = None
+            if args.installed:
+                variants = {v: install(source, tmp / f"site-{v}") for v, source in
+                            variants.items()}
+                cwd = ROOT
             times = {(v, kind): [] for v in variants for kind in ("cold", "warm")}
             caches = {}
             load = os.getloadavg()
             for i in range(args.cold):
                 for v, source in variants.items():
                     caches[v] = tmp / f"cache-{v}-{i}"
-                    times[v, "cold"].append(timed_run(source, case, tmp / f"{v}.h5", caches[v]))
+                    times[v, "cold"].append(timed_run(source, case, tmp / f"{v}.h5", caches[v],
+                                                      cwd))
             for _ in range(args.warm):
                 for v, source in variants.items():
-                    times[v, "warm"].append(timed_run(source, case, tmp / f"{v}.h5", caches[v]))
+                    times[v, "warm"].append(timed_run(source, case, tmp / f"{v}.h5", caches[v],
+                                                      cwd))
             load_after = os.getloadavg()
             print(f"{args.case}: baseline {args.baseline}, load average "
                   f"{load[0]:.2f} before, {load_after[0]:.2f} after")
