@@ -62,11 +62,9 @@ class CrackFronts:
 
     def broken(self, k, contact, n_cycles):
         """Record that tip k broke ``contact``; returns the Event it causes, or None."""
-        crack = int(self.tip_crack[k])
+        crack, others = self._other_cracks(k, contact)
         self.owner[contact] = crack
         facet = self.sp.packing.facets[contact]
-        near = self.search.near(contact)
-        others = near[(self.owner[near] >= 0) & (self.owner[near] != crack)]
         for b in others:
             gap = np.linalg.norm(self.sp.packing.facets[b][:, None, :] - facet[None, :, :],
                                  axis=2)
@@ -86,14 +84,19 @@ class CrackFronts:
         radius of it, that ligament is the one between the two cracks, and its failure joins
         them: returns the coalescence Event (the other crack: that of the nearest such bond),
         or None."""
-        crack = int(self.tip_crack[k])
-        near = self.search.near(contact)
-        others = near[(self.owner[near] >= 0) & (self.owner[near] != crack)]
+        crack, others = self._other_cracks(k, contact)
         if not len(others):
             return None
         gap = np.linalg.norm(self.points[others] - self.points[contact], axis=1)
         other = int(self.owner[others[np.argmin(gap)]])
         return self._event(n_cycles, "coalescence", k, crack, other, contact)
+
+    def _other_cracks(self, k, contact):
+        """Tip k's crack, and the broken bonds of other cracks within the tip search radius
+        of ``contact``."""
+        crack = int(self.tip_crack[k])
+        near = self.search.near(contact)
+        return crack, near[(self.owner[near] >= 0) & (self.owner[near] != crack)]
 
     def _event(self, n_cycles, kind, k, crack, other, contact):
         event = Event(float(n_cycles), kind, int(k), crack, other, int(contact),

@@ -51,12 +51,12 @@ def unstable_tip(p, g):
 
 def unstable(tips, solver, p, g):
     """The FinalFracture of a step with the tips' ``p`` and ``g``."""
-    return FinalFracture(unstable_reason(tips, solver, p, g), unstable_tip(p, g))
-
-
-def unstable_reason(tips, solver, p, g):
-    """Why Sec. 3.2 stops applying: the tip whose p or G is inadmissible, or none."""
     k = unstable_tip(p, g)
+    return FinalFracture(_unstable_reason(tips, solver, p, g, k), k)
+
+
+def _unstable_reason(tips, solver, p, g, k):
+    """Why Sec. 3.2 stops applying: tip k's p or G is inadmissible, or (k None) no tip's."""
     if k is not None:
         reason = (f"final fracture: the force of tip {k}'s contact ({tips.tips[k]}) no "
                   f"longer drops as its damage grows (p = {p[k]:.4g}, G = {g[k]:.4g} "
