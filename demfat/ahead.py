@@ -1,13 +1,14 @@
-"""The first run's last-needed kernels compiled ahead, in a second process.
+"""The first run's compiled steps compiled ahead, in a second process.
 
 With an empty numba cache (the first run after installing or upgrading) every kernel is
 compiled at its first call, one after the other: numba compiles under one lock per process.
-The compiled paper steps (``stepping.paper_steps``, with the kernels it calls) and the
-restricted back-substitution are needed last, after the set-up, so a second process started
-at the beginning of an implicit paper-scheme run compiles them (and, first, ``tip_state``
-and ``write_row``, which the set-up's end calls too) into the shared cache on the second
-core while this one builds, factorises and compiles the rest; the fatigue loop loads them
-(``wait`` before the compiled steps). Nothing starts where the cache already holds them.
+The compiled paper steps (``stepping.paper_steps``, with the kernels it calls) are the
+longest compilation and are needed last, after the set-up, so a second process started at
+the beginning of an implicit paper-scheme run compiles them into the shared cache on the
+second core while this one builds, factorises and compiles the set-up's kernels; before
+the fatigue loop this one compiles the other kernels the loop needs (``wait``), then waits
+for the second process and loads its kernels. Nothing starts where the cache already holds
+the compiled steps.
 
     python -m demfat.ahead    # what the second process runs
 """
@@ -47,6 +48,15 @@ def _kernels():
             (stepping.paper_steps, steps), (linalg.unit_lower_transpose_solve_at, solve_at)]
 
 
+#: Compiled in the second process: the compiled steps, the longest compilation by far (the
+#: kernels it calls that the set-up has not compiled yet come with it).
+SECOND = ("paper_steps",)
+#: numba's optimisation level in the second process (``start``).
+STEPS_OPT = 1
+#: The modules whose code the compiled steps are made of (``_marker``).
+SOURCES = ("stepping", "damage", "linalg", "contact", "_jit")
+
+
 def signature(arguments):
     """numba's signature of a call with ``arguments``."""
     import numba
@@ -62,25 +72,83 @@ def _cached(kernel):
         return True
 
 
+def _marker():
+    """(path, stamps): the file that says the compiled steps are in numba's cache, and its
+    content, the stamps (modified time, size) of the sources they are compiled from; path
+    None where numba caches next to the sources (no NUMBA_CACHE_DIR)."""
+    folder = os.environ.get("NUMBA_CACHE_DIR")
+    if not folder:
+        return None, None
+    package = Path(__file__).parent
+    stamps = ";".join(f"{name}:{st.st_mtime_ns}:{st.st_size}" for name in SOURCES
+                      for st in [(package / f"{name}.py").stat()])
+    return Path(folder) / "demfat-compiled-steps", stamps
+
+
+def _marked():
+    """Whether the marker says the compiled steps are cached (without importing numba)."""
+    path, stamps = _marker()
+    try:
+        return path is not None and path.read_text() == stamps
+    except OSError:
+        return False
+
+
+def _mark():
+    """Write the marker if numba's cache holds the compiled steps (atomically: a run reading
+    it never sees half a file)."""
+    path, stamps = _marker()
+    if path is None or not all(_cached(kernel) for kernel, _ in _kernels()
+                               if kernel.py_func.__name__ in SECOND):
+        return
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(stamps)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+
+
+def start_for(case):
+    """``start`` if the run of ``case`` uses the compiled steps (implicit solver, paper
+    scheme)."""
+    if case.solver.kind == "implicit" and case.fatigue.scheme == "paper":
+        start()
+
+
 def start():
-    """Start the second process unless the kernels are cached; returns at once."""
+    """Start the second process unless the marker says the compiled steps are cached;
+    returns at once. Called before numba is imported where it can be (the second process
+    checks numba's cache itself and, finding the steps there, only writes the marker)."""
     global _process
-    if _process is not None or all(_cached(kernel) for kernel, _ in _kernels()):
+    if _process is not None or _marked():
+        return
+    path, _ = _marker()
+    if path is None and all(_cached(kernel) for kernel, _ in _kernels()
+                            if kernel.py_func.__name__ in SECOND):
         return
     # Started in the folder that holds this package, so that ``-m`` imports this very copy
     # (numba keys its cache by the source file): from a checkout's root, where a user who
     # installed the package runs the README's command, it would import the checkout's.
+    # LLVM's optimisation level 1 (numba's default is 3): the compiled steps take a few
+    # microseconds per step at either level, and compile faster at this one.
+    env = dict(os.environ)
+    env.setdefault("NUMBA_OPT", str(STEPS_OPT))
     _process = subprocess.Popen([sys.executable, "-m", "demfat.ahead"],
-                                cwd=Path(__file__).resolve().parents[1],
+                                cwd=Path(__file__).resolve().parents[1], env=env,
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     atexit.register(_stop)
 
 
 def wait():
-    """Wait for the second process, if one runs (its kernels are then in the cache)."""
+    """Compile here what the second process does not, while it runs; then wait for it (its
+    kernels are then in the cache)."""
     global _process
     if _process is not None:
+        for kernel, arguments in _kernels():
+            if kernel.py_func.__name__ not in SECOND:
+                kernel.compile(signature(arguments))
         _process.wait()
         _process = None
 
@@ -94,8 +162,12 @@ def _stop():
 
 
 def compile_all():
+    """What the second process does: compile the steps (or load them from the cache), then
+    write the marker."""
     for kernel, arguments in _kernels():
-        kernel.compile(signature(arguments))
+        if kernel.py_func.__name__ in SECOND:
+            kernel.compile(signature(arguments))
+    _mark()
 
 
 if __name__ == "__main__":

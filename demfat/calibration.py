@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from demfat.contact import contact_b_vectors, stiffness_triplets
 from demfat.errors import InputError, SingularStiffness
 from demfat.facets import clip_segments
 
@@ -133,6 +132,8 @@ def box_response(packing, kn, ks, thickness, central=0.5):
     inside = ((pos[:, 0] > box[0]) & (pos[:, 0] < box[2]) & (pos[:, 1] > box[1])
               & (pos[:, 1] < box[3]))
     basis = np.column_stack([np.ones(inside.sum()), pos[inside]])
+    from demfat.contact import contact_b_vectors  # numba: not needed to check a case
+
     dofs, bn, bs = contact_b_vectors(packing.contacts, packing.normals, packing.arms,
                                      packing.radii, np.arange(packing.n_contacts))
     t = np.column_stack([-packing.normals[:, 1], packing.normals[:, 0]])
@@ -173,6 +174,8 @@ def _solve_free(packing, kn, ks, forces):
     packing has a mechanism."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
+
+    from demfat.contact import stiffness_triplets
 
     n = packing.n_particles
     pos = packing.positions

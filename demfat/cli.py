@@ -111,12 +111,14 @@ def run(case_file: Path = typer.Argument(..., metavar="CASE.toml", help="Case fi
     try:
         signal.signal(signal.SIGINT, stop)
         signal.signal(signal.SIGTERM, stop)
+        from demfat import ahead
         from demfat.case import load_case
-        from demfat.simulation import run_case
-
-        from demfat.specimens import validity_note
 
         case = load_case(case_file)
+        ahead.start_for(case)  # before numba's import: a first run compiles meanwhile
+        from demfat.simulation import run_case
+        from demfat.specimens import validity_note
+
         ref = case.a_rel_name
         if validity_note(case):  # the run goes on; compare theory says so again
             typer.echo(validity_note(case), err=True)

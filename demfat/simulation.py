@@ -249,8 +249,7 @@ def run_case(case: Case, output=None, force=False, on_progress=None,
 def _set_up(case):
     """The specimen, its solver (the factorisation) and the intact delta_bar, with times."""
     start = time.perf_counter()
-    if case.solver.kind == "implicit" and case.fatigue.scheme == "paper":
-        ahead.start()  # a first run: its compiled steps compile meanwhile on another core
+    ahead.start_for(case)  # a first run: its compiled steps compile meanwhile on another core
     specimen = build_specimen(case)
     t_build = time.perf_counter() - start
     solver = make_solver(case.solver.kind, specimen, case.solver, case.material.density)

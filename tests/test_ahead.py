@@ -44,14 +44,22 @@ def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
             assert seen.get(kernel) == {ahead.signature(arguments)}, kernel
 
 
-def test_nothing_starts_where_the_cache_holds_the_kernels():
-    """With the kernels in the cache (compiled above or by an earlier run) no second
-    process is started."""
+def test_nothing_starts_where_the_marker_says_the_steps_are_cached(tmp_path, monkeypatch):
+    """The second process, finding the compiled steps in numba's cache, compiles nothing and
+    writes the marker; with the marker no second process starts (the check needs no numba),
+    and a change to a source the steps are made of makes the marker stale."""
     for kernel, arguments in ahead._kernels():
         kernel.compile(ahead.signature(arguments))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # the marker's folder only
+    assert not ahead._marked()
+    ahead.compile_all()  # what the second process runs
+    assert ahead._marked()
     ahead.start()
     assert ahead._process is None
     ahead.wait()
+    path, stamps = ahead._marker()
+    path.write_text(stamps.replace(":", ";", 1))  # as if stepping.py had changed
+    assert not ahead._marked()
 
 
 def test_the_second_process_imports_this_copy_of_the_package(tmp_path, monkeypatch):
@@ -82,7 +90,7 @@ def test_the_second_process_imports_this_copy_of_the_package(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     popen = subprocess.Popen
     monkeypatch.setattr(subprocess, "Popen", Recorder)
-    monkeypatch.setattr(ahead, "_cached", lambda kernel: False)
+    monkeypatch.setattr(ahead, "_marked", lambda: False)
     monkeypatch.setattr(ahead, "_process", None)
     ahead.start()
     monkeypatch.setattr(subprocess, "Popen", popen)
