@@ -183,10 +183,16 @@ class SparseFactor:
             self._rewrite()
         return self._diag
 
+    def prepare_restricted(self):
+        """Make the factor ready for restricted solves (``_rewrite``) now, where the caller
+        chooses, rather than at the first restricted solve."""
+        self._l
+
     def _rewrite(self):
         """CHOLMOD's supernodes rewritten in place as the unit L (``data`` is the front of
         CHOLMOD's own value array, which is why the factor is kept; it is no longer a valid
-        CHOLMOD factor) and D. Done at the first restricted solve, after the first solve."""
+        CHOLMOD factor) and D. Done after the first solve, at the first restricted solve or
+        ``prepare_restricted``."""
         indptr, indices, self._diag, count = unit_lower_from_supernodes(*self._supernodes)
         self._lower = (indptr, indices, self._supernodes[-1][:count])
         self._supernodes = None

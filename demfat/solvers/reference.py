@@ -80,6 +80,10 @@ class Reference:
             raise SingularStiffness("stiffness matrix is singular at the initial damage "
                                     f"(relative residual {residual:.1e})")
         del k0
+        # Every run's first tip needs restricted solves: the factor's rewrite (half a second
+        # at 256,000 particles) is done here, in the set-up's worker thread, where Ctrl-C
+        # does not wait for it.
+        self.k0.prepare_restricted()
         self.x0 = x0
         self.gx0 = float(self.g @ x0)
         self._split: dict[int, tuple] = {}  # contact -> (Vn, Vs, Wn, Ws) sparse factors
