@@ -120,6 +120,45 @@ def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, sym
     np.testing.assert_allclose(ds, ds0, rtol=0, atol=1e-9 * scale_d)
 
 
+def test_couplings_of_tips_that_go_on_across_commits(plate_factory):
+    """P, the base-to-tip couplings of the active update, is kept per tip and only extended
+    by the base columns added since (``Base.coupling``): with two tips partly damaged over
+    three commits (each commit absorbs them into the base, and they go on), and a third tip
+    joining, P equals the dots of every base W factor with the tips' V factors computed
+    afresh, bit for bit, and the field equals a direct solve."""
+    import scipy.sparse.linalg as spla
+
+    from demfat.contact import stiffness_triplets
+
+    sp_ = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp_)
+    line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
+    tips = line[:, 3]
+    for damage in ([0.2, 0.4], [0.5, 0.7], [0.6, 0.9]):
+        solver.set_damage(tips, damage)
+        solver.commit()
+    solver.set_damage(tips, [0.7, 0.95])
+    solver.set_damage(line[0, 4], 0.1)
+    got = solver.displacement()
+    active, base, ref = solver._active, solver._base, solver._ref
+    assert len(base.ids) == 2 and len(active.ids) == 3
+    fresh = np.empty_like(active.p)
+    for j, v in enumerate(ref.vectors(active.ids.tolist())):
+        fresh[:, j] = base.w_cols.dots(ref.k0.scatter(v))
+        ref.k0.clear(v)
+    assert np.array_equal(active.p, fresh)
+    p = sp_.packing
+    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
+                                          sp_.ks, solver.damage())
+    n3 = 3 * p.n_particles
+    k = sp.csc_matrix((vals, (rows, cols)), shape=(n3, n3))
+    free = solver._ref.free
+    x = np.zeros(n3)
+    x[free] = spla.spsolve(k[free][:, free], solver._load[free])
+    want = (x * solver._scale).reshape(-1, 3)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
+
+
 def test_restricted_back_substitution_equals_full():
     """unit_lower_transpose_solve_at gives exactly the entries of the full L^-T y."""
     from demfat.linalg import unit_lower_transpose_solve, unit_lower_transpose_solve_at

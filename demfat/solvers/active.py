@@ -70,10 +70,10 @@ class ActiveUpdate:
         ga0 = np.empty((k2, k2))
         p = np.empty((len(base.ids) * 2, k2))
         for j, v in enumerate(v_cols):
-            dense = ref.k0.scatter(v)
-            ga0[:, j] = w_active.dots(dense)
-            p[:, j] = base.w_cols.dots(dense)
+            ga0[:, j] = w_active.dots(ref.k0.scatter(v))
             ref.k0.clear(v)
+        for k, c in enumerate(ids.tolist()):
+            p[:, 2 * k:2 * k + 2] = base.coupling(c)
         ga0 = 0.5 * (ga0 + ga0.T)  # symmetric up to round-off
         self.ga0, self.p = ga0, p
         self.ha = ref.project(ids, ref.yg)
@@ -127,6 +127,13 @@ class Field:
             rb += base.rb
         return base.ids + ids.tolist(), np.concatenate([rb, r])
 
+    def _vectors(self, contacts, r):
+        """(vectors, coefficients, packed) of ``correction``'s (contacts, r) for the
+        factor's ``_forward``: the base's V factors packed, the active ones after them."""
+        m = len(self._base.ids)
+        return (self._ref.vectors(contacts[m:]), r[2 * m:],
+                (self._base.v_cols, r[:2 * m]))
+
     def full(self, damage):
         """x = K^-1 f at ``damage`` (one backward solve on the stored factors)."""
         ref = self._ref
@@ -134,7 +141,7 @@ class Field:
         if not contacts:
             return ref.x0
         if ref.k0._symmetric:
-            return ref.x0 + ref.k0.solve_split(ref.vectors(contacts), r)
+            return ref.x0 + ref.k0.solve_split(*self._vectors(contacts, r))
         return ref.x0 + ref.k0.solve(ref.apply(contacts, r))
 
     def at(self, dofs, damage):
@@ -148,5 +155,5 @@ class Field:
             return ref.x0[dofs]
         if not ref.k0._symmetric:
             return self.full(damage)[dofs]
-        self._partial = ref.k0.partial_solve(ref.vectors(contacts), r)
+        self._partial = ref.k0.partial_solve(*self._vectors(contacts, r))
         return ref.x0[dofs] + ref.k0.solve_at(self._partial, dofs)

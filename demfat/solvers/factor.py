@@ -242,26 +242,30 @@ class SparseFactor:
                                            self._stack)
         return [((idx, v[:, r].copy()), (idx_w, w[:, r].copy())) for r in range(2)]
 
-    def _forward(self, vectors, coefficients):
-        """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted)."""
-        y = np.zeros(len(self._work))
+    def _forward(self, vectors, coefficients, packed=None):
+        """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted): the
+        ``packed`` ones first, (``SparseColumns``, coefficients), then ``vectors``."""
+        n = len(self._work)
+        y = np.zeros(n) if packed is None else packed[0].combine(packed[1], n)
         for (idx, val), c in zip(vectors, coefficients):
             y[idx] += c * val  # indices are unique within one vector
         y /= self._udiag
         return y
 
-    def solve_split(self, vectors, coefficients):
-        """K0^-1 sum_k c_k u_k from the V factors of the u_k (symmetric pivoting only): the
-        forward half L^-1 Pr u is already known, so only D^-1 and the backward L^-T remain,
-        half the work of a full solve."""
-        y = self._forward(vectors, coefficients)
+    def solve_split(self, vectors, coefficients, packed=None):
+        """K0^-1 sum_k c_k u_k from the V factors of the u_k (symmetric pivoting only; as in
+        ``_forward``): the forward half L^-1 Pr u is already known, so only D^-1 and the
+        backward L^-T remain, half the work of a full solve."""
+        y = self._forward(vectors, coefficients, packed)
         unit_lower_transpose_solve(*self._l, y)
         return y[self._perm_c]
 
-    def partial_solve(self, vectors, coefficients):
+    def partial_solve(self, vectors, coefficients, packed=None):
         """Start x = K0^-1 sum_k c_k u_k for evaluation at a few entries (``solve_at``):
-        the forward half from the V factors; nothing of the backward half yet."""
-        return self._forward(vectors, coefficients), np.zeros(len(self._work), np.bool_)
+        the forward half from the V factors (as in ``_forward``); nothing of the backward
+        half yet."""
+        return (self._forward(vectors, coefficients, packed),
+                np.zeros(len(self._work), np.bool_))
 
     def solve_at(self, partial, dofs):
         """Entries ``dofs`` of the x of ``partial``: the backward solve restricted to what

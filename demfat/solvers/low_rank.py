@@ -10,6 +10,7 @@ entries of G0 = U_b^T K0^-1 U_b are bilinear forms of the contacts' sparse facto
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
 
 from demfat.errors import SingularStiffness
 from demfat.linalg import sparse_dots
@@ -56,8 +57,19 @@ class SparseColumns:
             self._count += 1
             self._offsets[self._count] = end
 
-    def dots(self, dense):
-        return sparse_dots(self._offsets[:self._count + 1], self._indices, self._values, dense)
+    def combine(self, coefficients, n):
+        """sum_k c_k v_k as a dense vector of length n, the vectors taken in order (one pass,
+        scipy's compressed-column product: each entry y_i + v_ki c_k as one by one)."""
+        if not self._count:
+            return np.zeros(n)
+        columns = sp.csc_matrix((self._values[:self._size], self._indices[:self._size],
+                                 self._offsets[:self._count + 1]), shape=(n, self._count))
+        return columns @ coefficients
+
+    def dots(self, dense, start=0):
+        """Dot products of the vectors ``start``, ``start + 1``, ... with ``dense``."""
+        return sparse_dots(self._offsets[start:self._count + 1], self._indices, self._values,
+                           dense)
 
 
 class Base:
@@ -70,20 +82,44 @@ class Base:
         self.ids: list[int] = []
         self.pos: dict[int, int] = {}
         self.w_cols = SparseColumns()  # W factors of the base columns
+        self.v_cols = SparseColumns()  # their V factors
         self.g0 = np.empty((0, 0))
         self.hb = np.empty(0)
         self.w = np.empty(0)
         self.lu = None
         self.batches: list[int] = []  # contacts that entered the base at each commit
+        self._coupling: dict[int, np.ndarray] = {}  # contact -> its rows of P so far
         self.hx = np.empty(0)
         self.rb = np.empty(0)
         self.gxb = ref.gx0
         self.damage = ref.d0.copy()
 
+    def coupling(self, c):
+        """Contact c's rows of P = U_b^T K0^-1 U_a, (2 m, 2): the W factor of every base
+        column dotted with c's V factors. Each entry is a K0 form of one pair of contacts and
+        never changes, so only the base columns added since c's last call are computed."""
+        have = self._coupling.get(c)
+        done = 0 if have is None else len(have)
+        total = 2 * len(self.ids)
+        if done < total:
+            k0 = self._ref.k0
+            new = np.empty((total - done, 2))
+            for r, v in enumerate(self._ref.factors(c)[:2]):
+                new[:, r] = self.w_cols.dots(k0.scatter(v), done)
+                k0.clear(v)
+            have = new if have is None else np.concatenate([have, new])
+            self._coupling[c] = have
+        return have
+
+    def retain_coupling(self, contacts):
+        """Keep the stored P rows of ``contacts`` only (the active set at a commit)."""
+        self._coupling = {c: self._coupling[c] for c in contacts if c in self._coupling}
+
     def absorb(self, update, damage):
         """At a commit: the contacts of the active ``update`` (solved) whose ``damage`` differs
         from D0 and that are not in the base yet enter it, as one batch."""
         active = list(update.contacts)
+        self.retain_coupling(active)  # the tips go on; a broken one is never active again
         new = [k for k, c in enumerate(active)
                if damage[c] != self._ref.d0[c] and c not in self.pos]
         if new:
@@ -108,6 +144,7 @@ class Base:
             self.ids.append(c)
             vn, vs, wn, ws = self._ref.factors(c)
             self.w_cols.extend([wn, ws])
+            self.v_cols.extend([vn, vs])
         self.batches.append(len(new))
 
     def factor(self):
