@@ -186,7 +186,8 @@ class SparseFactor:
     def prepare_restricted(self):
         """Make the factor ready for restricted solves (``_rewrite``) now, where the caller
         chooses, rather than at the first restricted solve."""
-        self._l
+        if self._lower is None:
+            self._rewrite()
 
     def _rewrite(self):
         """CHOLMOD's supernodes rewritten in place as the unit L (``data`` is the front of

@@ -58,8 +58,8 @@ class SparseColumns:
             self._offsets[self._count] = end
 
     def combine(self, coefficients, n):
-        """sum_k c_k v_k as a dense vector of length n, the vectors taken in order (one pass,
-        scipy's compressed-column product: each entry y_i + v_ki c_k as one by one)."""
+        """sum_k c_k v_k as a dense vector of length n, in one pass (scipy's compressed-column
+        product): the same terms added in the same order as adding the vectors one by one."""
         if not self._count:
             return np.zeros(n)
         columns = sp.csc_matrix((self._values[:self._size], self._indices[:self._size],
