@@ -202,6 +202,20 @@ def test_parallel_bond_form():
     np.testing.assert_allclose(parallel_bond(sq, 7e9, 1.0, 0.1)[0], 7e8, rtol=1e-15)
 
 
+def test_virtual_test_of_a_mechanism_is_refused():
+    """The virtual test's factorisation (SuperLU, symmetric mode) of a packing
+    whose bonds have no shear stiffness (k_s = 0: each disc free to turn) ends in
+    SingularStiffness, not in a solution."""
+    from demfat.calibration import uniaxial_test
+    from demfat.errors import SingularStiffness
+
+    pk, _ = random_packing(0.01, 0.01, D, 1.5, 1)
+    kn, _ = parallel_bond(pk, 1e10, 0.5, 1.0)
+    with pytest.raises(SingularStiffness, match="mechanism"):
+        uniaxial_test(pk, kn, np.zeros_like(kn), 1.0)
+    assert uniaxial_test(pk, kn, 0.5 * kn, 1.0)[0] > 0  # the same packing, k_s > 0
+
+
 @pytest.mark.slow
 def test_random_calibration_transfers_to_a_larger_packing():
     """Targets E = 10 GPa, nu = 0.2 met on the calibration packing (200 x 200 mean diameters,
