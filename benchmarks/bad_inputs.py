@@ -15,7 +15,6 @@ minutes and is not repeated here.
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -165,5 +164,4 @@ def main():
 
 
 if __name__ == "__main__":
-    signal.signal(signal.SIGINT, signal.default_int_handler)
     main()

@@ -76,15 +76,29 @@ def test_bilinear_forms_of_contact_vectors(plate_factory, monkeypatch, backend, 
             assert abs(w_dense[vv[0]] @ vv[1] - exact) <= 1e-12 * abs(exact) + 1e-24
 
 
+def _direct_displacement(sp_, solver):
+    """(n, 3) displacements (u_x, u_y, theta) of a direct sparse solve of K(D) f at the
+    solver's damage, with its constraints: the reference the low-rank field is checked on."""
+    import scipy.sparse.linalg as spla
+
+    from demfat.contact import stiffness_triplets
+
+    p = sp_.packing
+    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
+                                          sp_.ks, solver.damage())
+    n3 = 3 * p.n_particles
+    k = sp.csc_matrix((vals, (rows, cols)), shape=(n3, n3))
+    free = solver._ref.free
+    x = np.zeros(n3)
+    x[free] = spla.spsolve(k[free][:, free], solver._load[free])
+    return (x * solver._scale).reshape(-1, 3)
+
+
 @pytest.mark.parametrize("backend, symmetric", ROUTES)
 def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, symmetric):
     """After two commits (broken contacts in the base) and with two partly damaged tips
     active, the displacement field equals a direct sparse solve of K(D) f, through the
     half-solve from the sparse factors (symmetric pivoting) and through the full solve."""
-    import scipy.sparse.linalg as spla
-
-    from demfat.contact import stiffness_triplets
-
     sp_ = plate_factory(4e-3)
     monkeypatch.setattr(SparseFactor, "backend", backend)
     solver = ImplicitSolver.for_specimen(sp_)
@@ -97,21 +111,13 @@ def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, sym
     solver.commit()
     solver.set_damage(line[:, 5], [0.3, 0.6])
     got = solver.displacement()
-    p = sp_.packing
-    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
-                                          sp_.ks, solver.damage())
-    n3 = 3 * p.n_particles
-    k = sp.csc_matrix((vals, (rows, cols)), shape=(n3, n3))
-    free = solver._ref.free
-    scale = solver._scale
-    x = np.zeros(n3)
-    x[free] = spla.spsolve(k[free][:, free], solver._load[free])
-    want = (x * scale).reshape(-1, 3)
+    want = _direct_displacement(sp_, solver)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
     # Any contacts other than the active tips: restricted back-substitution (symmetric) or
     # the full field, against the direct solve.
     from demfat.contact import contact_displacements
 
+    p = sp_.packing
     ids = np.concatenate([line[:, 6], line[:, 1], np.arange(0, p.n_contacts, 37)])
     dn, ds = solver.contact_displacements(ids)
     dn0, ds0 = contact_displacements(want, p.contacts, p.normals, p.arms, ids)
@@ -126,10 +132,6 @@ def test_couplings_of_tips_that_go_on_across_commits(plate_factory):
     three commits (each commit absorbs them into the base, and they go on), and a third tip
     joining, P equals the dots of every base W factor with the tips' V factors computed
     afresh, bit for bit, and the field equals a direct solve."""
-    import scipy.sparse.linalg as spla
-
-    from demfat.contact import stiffness_triplets
-
     sp_ = plate_factory(4e-3)
     solver = ImplicitSolver.for_specimen(sp_)
     line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
@@ -147,15 +149,7 @@ def test_couplings_of_tips_that_go_on_across_commits(plate_factory):
         fresh[:, j] = base.w_cols.dots(ref.k0.scatter(v))
         ref.k0.clear(v)
     assert np.array_equal(active.p, fresh)
-    p = sp_.packing
-    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii, sp_.kn,
-                                          sp_.ks, solver.damage())
-    n3 = 3 * p.n_particles
-    k = sp.csc_matrix((vals, (rows, cols)), shape=(n3, n3))
-    free = solver._ref.free
-    x = np.zeros(n3)
-    x[free] = spla.spsolve(k[free][:, free], solver._load[free])
-    want = (x * solver._scale).reshape(-1, 3)
+    want = _direct_displacement(sp_, solver)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
 
 
