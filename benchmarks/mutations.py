@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COPIED = ("demfat", "tests", "cases", "benchmarks", ".ci", "pyproject.toml", "README.md")
 #: Test files in order of cost, so that a caught error stops the suite early.
 ORDER = ("test_damage.py", "test_contact.py", "test_theory.py", "test_tip_rule.py",
+         "test_energy_rule.py",
          "test_energy.py", "test_compliance.py", "test_lattice.py", "test_linalg.py",
          "test_stepping.py", "test_schemes.py", "test_beam.py", "test_plate_runs.py",
          "test_compare.py")
@@ -76,8 +77,16 @@ MUTATIONS = (
     Mutation("d1", "tip search radius 2 d instead of 4 d (Sec. 3.2)", (
         ("demfat/tipsearch.py", "SEARCH_RADIUS = 4.0", "SEARCH_RADIUS = 2.0", 1),)),
     Mutation("d2", "next tip: the nearest intact contact instead of the largest tensile force", (
-        ("demfat/tipsearch.py", "        tied = np.flatnonzero(fn >= top * (1 - TIE))\n",
-         "        tied = np.flatnonzero(fn > 0)\n", 1),)),
+        ("demfat/tipsearch.py", "        tied = np.flatnonzero(score >= best * (1 - TIE))\n",
+         "        tied = np.flatnonzero(score > 0)\n", 1),)),
+    Mutation("g1", "energy tip rule: the break's Woodbury term with the wrong sign, "
+                   "(S^-1 + F)^-1 in place of (S^-1 - F)^-1", (
+        ("demfat/solvers/breaks.py", "        m = s_inv - flex[i]", "        m = s_inv + flex[i]",
+         1),)),
+    Mutation("g2", "energy tip rule: the candidates ranked by U_c, not U_c / l_c", (
+        ("demfat/tipsearch.py",
+         "        return energy / extension_length(self.packing, cand, np.asarray(direction, float))",
+         "        return energy", 1),)),
     Mutation("d3", "a bridge is the next tip however small its force (the share rule dropped)", (
         ("demfat/tipsearch.py", "BRIDGE_SHARE = 0.1", "BRIDGE_SHARE = 0.0", 1),)),
     Mutation("f", "consistent scheme: the crack extension past l_c (the landing bound dropped)", (

@@ -2,8 +2,9 @@
 one equilibrium from rest and a 20-step fatigue run. Prints sweeps, contact-updates per
 second, the second thread's gain, sweeps from rest with each damping, the explicit / implicit
 time ratio (numba caches are warmed first), and the rate on the same plate with its particles
-shuffled and with its centres jittered (irregular packings, ordered by the solver along a
-Hilbert curve) against the square lattice's.
+shuffled, with its centres jittered and on the random packing of cases/plate_random_d1.toml
+(irregular packings, ordered by the solver along a Hilbert curve) against the square
+lattice's.
 
     python benchmarks/solvers.py [--threads 1 2] [--diameters 4 2] [--throughput 4 2 1]
         [--orders 1]
@@ -25,6 +26,7 @@ import argparse
 import dataclasses
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -74,12 +76,24 @@ def jittered(sp, amount=0.15, seed=7):
     """The plate with centres moved by up to ``amount`` d (normals and arms follow)."""
     pk = sp.packing
     rng = np.random.default_rng(seed)
-    pos = pk.positions + rng.uniform(-amount, amount, pk.positions.shape) * sp.diameter
+    d = 2 * float(np.mean(pk.radii))
+    pos = pk.positions + rng.uniform(-amount, amount, pk.positions.shape) * d
     gap = pos[pk.contacts[:, 1]] - pos[pk.contacts[:, 0]]
     dist = np.linalg.norm(gap, axis=1)
     packing = dataclasses.replace(pk, positions=pos, normals=gap / dist[:, None],
                                   arms=np.column_stack([dist, dist]) / 2)
     return dataclasses.replace(sp, packing=packing)
+
+
+def random_plate(d_mm, seed=0):
+    """The Sec. 4.1 plate on the random packing of cases/plate_random_d1.toml, mean diameter
+    ``d_mm``, bonds calibrated to E = 10 GPa, nu = 0.2."""
+    from demfat.case import load_case
+    from demfat.simulation import build_specimen
+
+    case = load_case(Path(__file__).resolve().parents[1] / "cases" / "plate_random_d1.toml")
+    packing = dataclasses.replace(case.packing, diameter=d_mm * 1e-3, seed=seed)
+    return build_specimen(dataclasses.replace(case, packing=packing))
 
 
 def throughput(sp, threads, seconds, damping="adaptive", tolerance=1e-5):
@@ -129,13 +143,15 @@ def main():
         print(f"load average {os.getloadavg()[0]:.2f} (1 min)\n")
     for d in args.orders:
         sp = _plate(d)
-        print(f"{'d mm':>5} {'packing':<9} {'sweeps':>7} {'median Mupd/s':>13} {'/ square':>8}")
+        print(f"{'d mm':>5} {'packing':<9} {'sweeps':>7} {'median Mupd/s':>13} {'/ square':>8} {'contacts':>9}")
         base = None
-        for label, spec in (("square", sp), ("shuffled", shuffled(sp)), ("jittered", jittered(sp))):
+        variants = (("square", sp), ("shuffled", shuffled(sp)), ("jittered", jittered(sp)),
+                    ("random", random_plate(d)))
+        for label, spec in variants:
             sweeps, _, median = throughput(spec, 1, args.seconds)
             base = median if base is None else base
-            print(f"{d:5g} {label:<9} {sweeps:7d} {median / 1e6:13.1f} {median / base:8.2f}",
-                  flush=True)
+            print(f"{d:5g} {label:<9} {sweeps:7d} {median / 1e6:13.1f} {median / base:8.2f} "
+                  f"{spec.packing.n_contacts:9d}", flush=True)
         print(f"load average {os.getloadavg()[0]:.2f} (1 min)\n")
     print(f"{'d mm':>5} {'solver':<22} {'equil. s':>9} {'sweeps':>9} {'Mupd/s':>8} "
           f"{'fatigue s':>11} {'steps':>6} {'sweeps/step':>12} {'expl/impl':>10}")

@@ -262,6 +262,10 @@ class FatigueSpec:
     tip_radius: float = param("radius of the next-tip search around a broken tip bond, in "
                               "mean particle diameters (Sec. 3.2: 4)", default=4.0, ge=1,
                               le=100)
+    tip_rule: str = param("next tip: 'energy' (of the bonds in tension near the broken one, "
+                          "the one whose break releases the most energy per unit crack "
+                          "length) or 'force' (the largest tensile normal force, Sec. 3.2)",
+                          default="energy", kind=str, choices=("energy", "force"))
 
     @property
     def step_cap(self) -> float:

@@ -83,6 +83,7 @@ class FatigueSettings:
     max_steps: int = 10_000_000
     n_start: float = 0.0  #: N at the initial crack
     tip_radius: float = 4.0  #: radius of the tip search, mean diameters (Sec. 3.2: 4)
+    tip_rule: str = "energy"  #: next-tip choice, ``demfat.tipsearch.TIP_RULES``
     spectrum: object = None  #: demfat.spectrum.Spectrum; None: the reference 0 -> max cycle
 
 
@@ -192,7 +193,7 @@ class _Loop:
         self.on_tip_move, self.on_state = on_tip_move, on_state
         self.stop_requested, self.stop_after = False, None
         self.t = TipState(specimen, settings.n_start)
-        self.search = TipSearch(specimen, settings.tip_radius)
+        self.search = TipSearch(specimen, settings.tip_radius, settings.tip_rule)
         self.fronts = CrackFronts(specimen, self.search)
         self.consistent = schemes.Consistent(settings)
         self.blocks = None if settings.spectrum is None else Blocks(settings.spectrum, settings)

@@ -147,7 +147,8 @@ def fatigue_settings(case: Case) -> FatigueSettings:
                            d1=fa.D1, dD_max=fa.step_cap, scheme=fa.scheme,
                            step_control=fa.step_control, rtol=fa.rtol, a_rel_max=fa.a_rel_max,
                            n_max=fa.N_max, max_steps=fa.max_steps, n_start=fa.N0,
-                           tip_radius=fa.tip_radius, spectrum=case.spectrum)
+                           tip_radius=fa.tip_radius, tip_rule=fa.tip_rule,
+                           spectrum=case.spectrum)
 
 
 def intact_delta_bar(solver, specimen) -> float:

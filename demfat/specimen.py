@@ -173,8 +173,10 @@ def tension(packing: Packing, width: float, height: float, thickness: float, seg
     """A plate of ``width`` x ``height`` under the stress sigma on its top and bottom edges,
     with the initial cracks of ``segments`` ((start, end) points, m): sigma width w is
     shared by the top layer (up) and by the bottom layer (down) in proportion to the
-    particles' diameters, and delta_bar is the mean u_y of the top layer minus that of
-    the bottom one. The load is self-equilibrated and moment-free, so the constraints (u_x,
+    particles' diameters, and delta_bar = sum_i f_i u_y,i / F, the u_y of the top layer minus
+    that of the bottom one, each weighted by the particle's share of the load: work-conjugate
+    to the load (F delta_bar = f^T u), so that F d(delta_bar) / 2 is the energy a break
+    releases (Clapeyron) on any packing; the plain mean on the square lattice. The load is self-equilibrated and moment-free, so the constraints (u_x,
     u_y of the bottom-left particle, u_y of the bottom-right one, and the packing's own
     zero-mode constraints) carry no reaction.
     """
@@ -187,9 +189,7 @@ def tension(packing: Packing, width: float, height: float, thickness: float, seg
     load = np.zeros((packing.n_particles, 3))
     load[top, 1] = layer_forces(packing, top, total, x0 + width / 2)
     load[bottom, 1] = -layer_forces(packing, bottom, total, x0 + width / 2)
-    measure = np.zeros((packing.n_particles, 3))
-    measure[top, 1] = 1.0 / len(top)
-    measure[bottom, 1] = -1.0 / len(bottom)
+    measure = load / total
     left = nearest(packing, bottom, (x0, y0))
     right = nearest(packing, bottom, (x0 + width, y0))
     constraints = _constraints(packing, [[left, 0], [left, 1], [right, 1]])

@@ -1,8 +1,20 @@
 """The next crack tip (Sec. 3.2, "Crack tips identification"), in any packing.
 
-When a tip's contact breaks, the next tip is the intact contact of largest tensile normal
-force whose contact point lies within ``SEARCH_RADIUS`` mean particle diameters of the broken
-contact's point, leaving out the contacts behind the tip: those whose contact point lies on
+When a tip's contact breaks, the next tip is chosen among the intact contacts in tension
+whose contact point lies within ``SEARCH_RADIUS`` mean particle diameters of the broken
+contact's point. Two rules (``[fatigue] tip_rule``):
+
+* ``"force"``, Sec. 3.2 as written: the contact of largest tensile normal force;
+* ``"energy"`` (the default): of the candidates whose tensile normal force is at least
+  ``ENERGY_SHARE`` of the largest, the one whose complete break would release the most energy
+  per unit crack extension, U_c / l_c (the solver's ``break_energy``; l_c the facet projected
+  on the tip's crack direction, ``demfat.cracks``): the crack grows where the energy release
+  rate is largest (Griffith; the maximum energy release rate criterion of Hussain, Pu &
+  Underwood 1974, ASTM STP 560, 2-28). On the square and hex lattices both rules take the
+  same contacts; on a random packing the contact of largest force can be one that sheds load
+  to its neighbours as it softens and releases almost no energy (docs/cracks.md).
+
+Both leave out the contacts behind the tip: those whose contact point lies on
 the side of the broken contact the crack came from, a negative projection on the tip's crack
 direction e (docs/cracks.md; without it a tip can walk back along its own faces). Contacts
 sideways of the tip (projection 0) stay candidates, so a crack may turn by up to 90 degrees
@@ -17,18 +29,24 @@ then stay intact behind the tip and hold the faces together (bridges, docs/packi
 *bridge*, an intact contact whose centre-to-centre segment crosses the gap between two broken
 facets of the tip's path near the tip (the path's facets in order along the crack direction,
 each gap the segment between their nearest end points), is the next tip before any other: the
-bridge of largest tensile normal force, unless it carries less than ``BRIDGE_SHARE`` of the
-largest force ahead (such a bridge holds the faces with almost nothing, and a tip on it sheds
+bridge the rule ranks first, unless the largest force of the bridges is less than
+``BRIDGE_SHARE`` of the largest force ahead (such a bridge holds the faces with almost nothing, and a tip on it sheds
 almost no energy while the other tips grow; docs/cracks.md).
 """
 
 import numpy as np
 
+from demfat.cracks import extension_length
+
+#: The rules of the next-tip choice.
+TIP_RULES = ("energy", "force")
 #: Radius of the tip search, in mean particle diameters (Sec. 3.2: 4 d).
 SEARCH_RADIUS = 4.0
-#: Candidates whose force is within this (relative) of the largest tie: a symmetric specimen
-#: makes exact ties, which round-off alone would otherwise decide.
+#: Candidates whose score (force or energy rate) is within this (relative) of the largest
+#: tie: a symmetric specimen makes exact ties, which round-off alone would otherwise decide.
 TIE = 1e-9
+#: The energy rule weighs the candidates whose force is at least this share of the largest.
+ENERGY_SHARE = 0.5
 #: A bridge is the next tip when its force is at least this share of the largest ahead.
 BRIDGE_SHARE = 0.1
 
@@ -36,10 +54,12 @@ BRIDGE_SHARE = 0.1
 class TipSearch:
     """Candidates for the next tip around a broken contact."""
 
-    def __init__(self, specimen, radius=SEARCH_RADIUS):
-        """``radius``: of the search, in mean diameters."""
-        self.kn = specimen.kn
-        pk = specimen.packing
+    def __init__(self, specimen, radius=SEARCH_RADIUS, rule="energy"):
+        """``radius``: of the search, in mean diameters; ``rule``: one of ``TIP_RULES``."""
+        if rule not in TIP_RULES:
+            raise ValueError(f"tip rule must be one of {TIP_RULES}, not {rule!r}")
+        self.kn, self.rule = specimen.kn, rule
+        pk = self.packing = specimen.packing
         self.points = pk.contact_points
         half = 0.5 * pk.facet_length[:, None] * pk.tangents
         self.facet_ends = np.stack([self.points - half, self.points + half], 1)  #: (m, 2, 2)
@@ -87,12 +107,13 @@ class TipSearch:
         return cand[hit.any(axis=1)]
 
     def next_tip(self, solver, damage, old, taken, direction=None, path=()):
-        """Intact contact (D = 0, not in ``taken``) of largest tensile normal force
-        k_n delta_n near contact ``old`` and not behind it along the unit crack ``direction``
-        (None: any side); None when no candidate is in tension. A bridge of the broken
-        ``path`` (the tip's contacts, ``old`` last) in tension comes first when its force is
-        at least ``BRIDGE_SHARE`` of that contact's. Of candidates tied to ``TIE`` (the two
-        ends of a symmetric ligament) the one nearest ``old``."""
+        """The intact contact (D = 0, not in ``taken``) near contact ``old`` and not behind it
+        along the unit crack ``direction`` (None: any side) that the rule ranks first; None
+        when no candidate is in tension. A bridge of the broken ``path`` (the tip's contacts,
+        ``old`` last) comes first when the largest force of the bridges is at least
+        ``BRIDGE_SHARE`` of the largest ahead. Of candidates tied to ``TIE`` (the two ends of
+        a symmetric ligament) the one nearest ``old``. The energy rule needs the damage
+        committed."""
         near = self.near(old)
         cand = np.setdiff1d(near[damage[near] == 0.0], taken)
         bridges = cand[:0]
@@ -101,22 +122,35 @@ class TipSearch:
         if direction is not None and len(cand):
             ahead = (self.points[cand] - self.points[old]) @ np.asarray(direction, float)
             cand = cand[ahead >= -self.slack]
-        front, force = self._strongest(solver, cand, old)
-        bridge, bridge_force = self._strongest(solver, bridges, old)
+        front, force = self._first(solver, cand, old, direction)
+        bridge, bridge_force = self._first(solver, bridges, old, direction)
         if bridge is not None and bridge_force >= BRIDGE_SHARE * force:
             return bridge
         return front
 
-    def _strongest(self, solver, cand, old):
-        """The contact of ``cand`` of largest tensile normal force k_n delta_n (ties: nearest
-        ``old``) and that force (N); (None, 0) when none is in tension."""
+    def _first(self, solver, cand, old, direction):
+        """The contact of ``cand`` the rule ranks first (ties: nearest ``old``) and the
+        largest tensile normal force k_n delta_n of ``cand`` (N); (None, 0) when none is in
+        tension."""
         if not len(cand):
             return None, 0.0
         dn, _ = solver.contact_displacements(cand)
-        fn = self.kn[cand] * dn
-        top = float(fn.max())
+        score = self.kn[cand] * dn
+        top = float(score.max())
         if not top > 0:
             return None, 0.0
-        tied = np.flatnonzero(fn >= top * (1 - TIE))
+        if self.rule == "energy":
+            cand = cand[score >= ENERGY_SHARE * top]
+            score = self.release_rates(solver, cand, direction)
+        best = float(score.max())
+        tied = np.flatnonzero(score >= best * (1 - TIE))
         distance = np.linalg.norm(self.points[cand[tied]] - self.points[old], axis=1)
         return int(cand[tied[np.argmin(distance)]]), top
+
+    def release_rates(self, solver, cand, direction):
+        """U_c / l_c (J/m) of ``cand``: the energy each one's complete break would release
+        per unit crack extension along the unit ``direction`` (None: its facet length)."""
+        energy = solver.break_energy(cand)
+        if direction is None:
+            return energy / self.packing.facet_length[cand]
+        return energy / extension_length(self.packing, cand, np.asarray(direction, float))

@@ -129,7 +129,7 @@ def test_tip_search_leaves_out_the_bonds_behind_the_tip():
     from demfat.tipsearch import TipSearch
 
     sp = _square("")
-    search = TipSearch(sp)
+    search = TipSearch(sp, rule="force")  # the side rule is the same under both rules
     points = sp.packing.contact_points
     old = int(sp.tips[0])
     near = search.near(old)
@@ -287,7 +287,7 @@ def test_a_bond_bridging_the_broken_facets_is_the_next_tip(inclined):
     e = np.array([1.0, 0.0])
     bonds, s = crossings(pk, (x0, 0.5 * (y0 + y1) + 0.2 * D), e)
     cut = bonds[s < 0.6 * (x1 - x0)]
-    search = TipSearch(inclined)
+    search = TipSearch(inclined, rule="force")  # the bridge rule is the same under both
     near = search.near(int(cut[-1]))
     inside = [j for j in range(1, len(cut) - 1) if np.isin(cut[j - 1:j + 2], near).all()]
     assert len(inside) >= 4

@@ -52,16 +52,18 @@ def _brute_force_next_tips(sp):
     return picks, distances
 
 
-def test_next_tip_is_the_largest_tension_within_four_diameters(weakened):
+@pytest.mark.parametrize("rule", ["force", "energy"])
+def test_next_tip_is_the_largest_tension_within_four_diameters(weakened, rule):
     """The loop moves each tip to the brute-force pick, 3 d ahead of the broken contact:
     guards the search radius (a 2 d search misses it) and the largest-force rule (the
-    nearest intact contact is another one)."""
+    nearest intact contact is another one); the energy rule takes the same contact."""
     sp = weakened
     picks, distances = _brute_force_next_tips(sp)
     assert np.allclose(distances, 3.0), distances  # on the crack line, past the weak contacts
     rows = []
     a_stop = (0.012 + D + 1e-4) / 0.05  # stop on the first step of the next contact
-    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.2, a_rel_max=a_stop)
+    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.2, a_rel_max=a_stop,
+                               tip_rule=rule)
     out = run_fatigue(sp, ImplicitSolver.for_specimen(sp), settings, sp.delta_bar_intact,
                       on_records=rows.append)
     assert out.crack_paths == [[int(t)] for t in sp.tips]

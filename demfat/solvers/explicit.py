@@ -46,6 +46,8 @@ from demfat.solvers.dynamic_relaxation import DynamicRelaxation
 #: (the consistent scheme's large steps need about 1e-10, the paper's 1e-3 steps 1e-8).
 TOLERANCE = 1e-10
 DAMPINGS = ("adaptive", "local", "viscous")
+#: Fewest sweeps a trial break (``break_energy``) may take before it counts as a mechanism.
+TRIAL_SWEEPS = 100_000
 
 
 class ExplicitSolver:
@@ -126,6 +128,34 @@ class ExplicitSolver:
         pk = self._packing
         return contact_displacements(self._u, pk.contacts, pk.normals, pk.arms,
                                      np.atleast_1d(np.asarray(contacts, np.int64)))
+
+    def break_energy(self, contacts):
+        """Energy (J) the specimen would release under its constant load if each of
+        ``contacts`` broke alone: f^T (u' - u) / 2 (Clapeyron) from one relaxation per
+        contact with it broken, warm-started from the current state, which is restored after
+        each; their sweeps count in the totals. inf where the relaxation does not converge
+        within 50 times the sweeps of the last equilibrium (at least ``TRIAL_SWEEPS``): the
+        break would free part of the specimen."""
+        self._equilibrate()
+        work = float(np.sum(self._load * self._u))
+        state = self.checkpoint()
+        out = np.empty(len(np.atleast_1d(contacts)))
+        spent = solves = 0
+        cap, self._max_sweeps = self._max_sweeps, min(self._max_sweeps,
+                                                      max(TRIAL_SWEEPS, 50 * self.last_sweeps))
+        for i, c in enumerate(np.atleast_1d(np.asarray(contacts, np.int64)).tolist()):
+            self.set_damage([c], 1.0)
+            try:
+                self._equilibrate()
+                out[i] = 0.5 * (float(np.sum(self._load * self._u)) - work)
+            except NotConverged:
+                out[i] = np.inf
+            spent, solves = spent + self.last_sweeps, solves + 1
+            self.restore(state)
+        self._max_sweeps = cap
+        self.sweeps_total += spent
+        self.solves += solves
+        return out
 
     def delta_bar(self):
         self._equilibrate()

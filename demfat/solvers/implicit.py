@@ -34,6 +34,7 @@ import scipy.sparse as sp
 
 from demfat.contact import stiffness_triplets
 from demfat.solvers.active import ActiveUpdate, Field
+from demfat.solvers.breaks import flexibilities, released_energies
 from demfat.solvers.checkpoint import checkpoint, rebuild_base
 from demfat.solvers.low_rank import Base
 from demfat.solvers.pins import FreeBodies
@@ -164,6 +165,17 @@ class ImplicitSolver:
         dofs, bn, bs = self._ref.rows(contacts)
         x = self._field.at(dofs.ravel(), self._d).reshape(dofs.shape)
         return (bn * x).sum(1), (bs * x).sum(1)
+
+    def break_energy(self, contacts):
+        """Energy (J) the specimen would release under its constant load if each of
+        ``contacts`` broke alone (``demfat.solvers.breaks``); needs the damage committed."""
+        if self._active.contacts:
+            raise RuntimeError("break_energy needs every damage change committed")
+        contacts = np.atleast_1d(np.asarray(contacts, np.int64))
+        dn, ds = self.contact_displacements(contacts)
+        flex = flexibilities(self._ref, self._base, contacts.tolist())
+        return released_energies(flex, dn, ds, self._kn[contacts], self._ks[contacts],
+                                 self._d[contacts])
 
     def delta_bar(self):
         ids, w, z = self._active.state(self._d)
