@@ -11,9 +11,9 @@ with the bond modulus E_c and the stiffness ratio kappa chosen per packing:
 * hex (docs/packings.md, the affine solution is exact): E = 2 sqrt(3) k_n (k_n + k_s) / [t (3 k_n +
   k_s)], nu = (k_n - k_s) / (3 k_n + k_s); inversely k_n = E t / [sqrt(3) (1 - nu)], k_s = k_n
   (1 - 3 nu) / (1 + nu), reachable for 0 <= nu < 1/3 (k_s = 0 leaves the rotations free);
-* random (docs/packings.md): a virtual uniaxial test on the packing. E is linear in E_c at fixed
-  kappa and nu depends on kappa only, so one root find of nu(kappa) (Brent's method) and one
-  scaling of E_c.
+* random (docs/packings.md): virtual uniaxial tests on reference samples of the packing's
+  statistics (``calibration_samples``) or on the packing itself. E is linear in E_c at fixed
+  kappa and nu depends on kappa only, so one root find of nu(kappa) and one scaling of E_c.
 
 Explicit k_n, k_s (N/m) stand for the stiffnesses of a bond between equal discs: E_c = k_n / t,
 kappa = k_s / k_n; E and nu are then measured, not targeted.
@@ -171,11 +171,12 @@ def _solve_free(packing, kn, ks, forces):
     """Displacements (3 n, k) in scaled dofs (u_x, u_y, r theta) under k self-equilibrated
     force columns, the rigid-body modes removed by holding the two discs farthest apart
     (u_x, u_y of one, the transverse component of the other). SingularStiffness if the
-    packing has a mechanism."""
+    packing has a mechanism. One sparse Cholesky factorisation (``SparseFactor``) for all
+    columns."""
     import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
 
     from demfat.contact import stiffness_triplets
+    from demfat.solvers.factor import SparseFactor
 
     n = packing.n_particles
     pos = packing.positions
@@ -192,11 +193,10 @@ def _solve_free(packing, kn, ks, forces):
     failure = SingularStiffness("virtual test: the packing's stiffness is singular (a "
                                 "mechanism)")
     try:
-        lu = spla.splu(k_ff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options=dict(SymmetricMode=True))
-    except RuntimeError:
+        factor = SparseFactor(k_ff)
+    except (RuntimeError, ArithmeticError):
         raise failure from None
-    x[free] = lu.solve(forces[free])
+    x[free] = factor.solve(forces[free])
     residual = np.linalg.norm(k_ff @ x[free] - forces[free]) / np.linalg.norm(forces[free])
     if not np.isfinite(x).all() or residual > 1e-6:
         raise failure
@@ -204,13 +204,16 @@ def _solve_free(packing, kn, ks, forces):
 
 
 
-def calibrate(packing, kind, thickness, E, nu=None, kn=None, ks=None, tol_nu=1e-4):
+def calibrate(packing, kind, thickness, E, nu=None, kn=None, ks=None, tol_nu=1e-4,
+              statistics=None):
     """Bond stiffnesses of ``packing`` (kind "square", "hex" or "random") for the plane-stress
     targets E (Pa) and nu, or from explicit k_n, k_s (N/m; E and nu then measured).
 
-    random: nu(kappa) of the virtual uniaxial test on the packing itself is solved for kappa
-    by Brent's method (to ``tol_nu`` in nu), then E_c = E / E(kappa) at E_c = 1. InputError if
-    nu is outside what the packing reaches over KAPPA_RANGE (the message gives that range).
+    random: nu(kappa) of the virtual uniaxial tests is solved for kappa (to ``tol_nu`` in
+    nu), then E_c = E / E(kappa) at E_c = 1; the tests run on the reference samples of the
+    packing's ``statistics`` (size_ratio, gap_tolerance), or, where none are given, on the
+    packing's own central window. InputError if nu is outside what the packings reach over
+    KAPPA_RANGE (the message gives that range).
     """
     if kn is not None or ks is not None:
         kn = kn if kn is not None else E * thickness
@@ -235,7 +238,8 @@ def calibrate(packing, kind, thickness, E, nu=None, kn=None, ks=None, tol_nu=1e-
         E_c, kappa = k_n / thickness, k_s / k_n
         E_m, nu_m = hex_moduli(k_n, k_s, thickness)
     else:
-        E_c, kappa, E_m, nu_m = _random_targets(packing, thickness, E, nu, tol_nu)
+        E_c, kappa, E_m, nu_m = _random_targets(packing, thickness, E, nu, tol_nu,
+                                                statistics)
     bond_n, bond_s = parallel_bond(packing, E_c, kappa, thickness)
     return Calibration(bond_n, bond_s, E_c, kappa, E_m, nu_m, True)
 
@@ -265,29 +269,46 @@ def central_window(packing, side):
                    packing.facets[chosen])
 
 
-def _random_targets(packing, thickness, E, nu, tol_nu):
-    """(E_c, kappa, E_model, nu_model) of a random packing from its central window (WINDOW):
-    one root find on kappa, one scaling of E_c (E is linear in E_c at fixed kappa).
+def _random_targets(packing, thickness, E, nu, tol_nu, statistics=None):
+    """(E_c, kappa, E_model, nu_model) of a random packing: from the reference samples of its
+    ``statistics`` (size_ratio, gap_tolerance; ``calibration_samples``), or, without them,
+    from its own central window (WINDOW)."""
+    if statistics is None:
+        window = central_window(packing, WINDOW * packing.mean_diameter)
+        kappa, ratio, nu_m = fit_targets([window], thickness, nu, tol_nu)
+    else:
+        from demfat.calibration_samples import reference_constants
 
-    The root find starts with secant steps from KAPPA_GUESS (three or four virtual tests);
-    should they leave KAPPA_RANGE or stall, Brent's method on the whole range decides, and
-    refuses a nu the packing cannot reach."""
-    packing = central_window(packing, WINDOW * packing.mean_diameter)
+        kappa, ratio, nu_m = reference_constants(*statistics, nu, tol_nu)
+    E_c = E / ratio
+    return E_c, kappa, E_c * ratio, nu_m
+
+
+def fit_targets(samples, thickness, nu, tol_nu):
+    """(kappa, E / E_c, nu_model) of the packings ``samples`` together: one root find on kappa
+    of the least-squares fit to all their virtual tests (E is linear in E_c at fixed kappa,
+    so E / E_c is that of E_c = 1).
+
+    The root find starts with secant steps from KAPPA_GUESS (three or four virtual tests of
+    each sample); should they leave KAPPA_RANGE or stall, Brent's method on the whole range
+    decides, and refuses a nu the packings cannot reach."""
     seen = {}
 
     def test(kappa):
         if kappa not in seen:
-            seen[kappa] = uniaxial_test(packing, *parallel_bond(packing, 1.0, kappa, thickness),
-                                        thickness)
+            rows = []
+            for sample in samples:
+                rows += box_response(sample, *parallel_bond(sample, 1.0, kappa, thickness),
+                                     thickness)
+            seen[kappa] = isotropic_fit(rows)
         return seen[kappa]
 
     nu_of = lambda k: test(k)[1]  # noqa: E731
     kappa = _secant(nu_of, nu, tol_nu)
     if kappa is None:
         kappa = _bracketed(nu_of, nu, tol_nu)
-    E_1, nu_m = test(kappa)
-    E_c = E / E_1
-    return E_c, kappa, E_c * E_1, nu_m
+    ratio, nu_m = test(kappa)
+    return kappa, ratio, nu_m
 
 
 def _secant(nu_of, nu, tol, steps=5):

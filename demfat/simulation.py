@@ -119,7 +119,10 @@ def _general_specimen(case: Case) -> Specimen:
     from demfat.specimens import specimen_of
 
     packing, stats = build_packing(case.packing, *case.box)
-    cal = calibrate(packing, case.packing.kind, sp.thickness, mat.E, mat.nu, mat.kn, mat.ks)
+    pk = case.packing
+    statistics = (pk.size_ratio, pk.gap_tolerance) if pk.kind == "random" else None
+    cal = calibrate(packing, pk.kind, sp.thickness, mat.E, mat.nu, mat.kn, mat.ks,
+                    statistics=statistics)
     x0, y0, x1, y1 = outline(packing)
     if sp.kind not in ("plate", "beam"):  # calibrated on the whole box, then shaped
         specimen, stats = specimen_of(case, packing, stats, cal.kn, cal.ks)

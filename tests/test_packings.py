@@ -218,17 +218,17 @@ def test_virtual_test_of_a_mechanism_is_refused():
 
 @pytest.mark.slow
 def test_random_calibration_transfers_to_a_larger_packing():
-    """Targets E = 10 GPa, nu = 0.2 met on the calibration packing (200 x 200 mean diameters,
-    41,166 discs, seed 1) and checked on a larger one (300 x 300, 92,452 discs, seed 2).
-    Measured on the second: E -0.78 %, nu -0.0005. The difference is the scatter between
-    samples (E 0.889-0.897 E_c, nu 0.173-0.182 at one kappa over five packings of 20,000 to
-    92,000 discs), so the 0.5 % aim in E is not met for this pair."""
-    pk, _ = random_packing(0.2, 0.2, D, 1.5, 1)
-    cal = calibrate(pk, "random", 1.0, 10e9, 0.2)
-    assert rel(cal.E_model, 10e9) < 1e-12 and abs(cal.nu_model - 0.2) < 2e-4
-    other, _ = random_packing(0.3, 0.3, D, 1.5, 2)
-    E, nu = uniaxial_test(other, *parallel_bond(other, cal.E_c, cal.kappa, 1.0), 1.0)
-    assert rel(E, 10e9) < 1.2e-2 and abs(nu - 0.2) < 5e-3
+    """Targets E = 10 GPa, nu = 0.2 met by the fit to the six reference samples and checked on
+    larger packings of other seeds (300 x 300 mean diameters, 92,488 discs, seed 7; 250 x 250,
+    64,159 discs, seed 8). Measured: E -0.27 % and -0.25 %, nu -0.0019 and +0.0024; the
+    bounds are the targets' 0.5 % and 0.005 (benchmarks/calibration.py)."""
+    small, _ = random_packing(0.01, 0.01, D, 1.5, 0)
+    cal = calibrate(small, "random", 1.0, 10e9, 0.2, statistics=(1.5, 0.15))
+    assert rel(cal.E_model, 10e9) < 1e-12 and abs(cal.nu_model - 0.2) < 1e-4
+    for side, seed in ((0.3, 7), (0.25, 8)):
+        other, _ = random_packing(side, side, D, 1.5, seed)
+        E, nu = uniaxial_test(other, *parallel_bond(other, cal.E_c, cal.kappa, 1.0), 1.0)
+        assert rel(E, 10e9) < 5e-3 and abs(nu - 0.2) < 5e-3
 
 
 def test_explicit_stiffnesses_are_reported_not_targeted():
