@@ -315,7 +315,14 @@ class _Loop:
     def move_tips(self, ends):
         t = self.t
         t.extend(ends)
-        self.solver.commit()
+        try:
+            self.solver.commit()
+        except SingularStiffness as exc:  # the bonds just broken cut the specimen apart
+            for k in np.flatnonzero(ends):
+                event = self.fronts.ligament(k, int(t.tips[k]), t.n_cycles)
+                if event is not None:
+                    return f"{_event_reason(event)}, the specimen coming apart ({exc})"
+            raise
         damage = self.solver.damage()
         for k in np.flatnonzero(ends):
             event = self.fronts.broken(k, int(t.tips[k]), t.n_cycles)

@@ -207,6 +207,36 @@ def test_a_ligament_failing_beside_another_crack_is_a_coalescence():
         "final fracture: none"
 
 
+def test_specimen_coming_apart_beside_another_crack_is_a_coalescence():
+    """A tip's break that makes the stiffness singular (the specimen comes apart at the
+    commit) within the search radius of another crack's broken bonds: the run stops with a
+    coalescence event naming both cracks; elsewhere the singular stiffness goes on up."""
+    from demfat.crackfront import CrackFronts
+    from demfat.errors import SingularStiffness
+    from demfat.fatigue import _Loop
+    from demfat.tipsearch import TipSearch
+
+    sp, bond_at = _two_edge_cracks(0.012, 0.010)
+
+    class Solver:
+        def commit(self):
+            raise SingularStiffness("capacitance rcond 1e-17")
+
+    def loop(contact):
+        tips = type("Tips", (), dict(tips=np.array([contact, 0]), n_cycles=150.0,
+                                     extend=lambda self, ends: None))()
+        return type("Loop", (), dict(t=tips, solver=Solver(),
+                                     fronts=CrackFronts(sp, TipSearch(sp))))()
+
+    ends = np.array([True, False])
+    near = loop(bond_at(0.0105, 0.0105))  # 1.5 mm below crack 1's faces
+    reason = _Loop.move_tips(near, ends)
+    assert reason.startswith("coalescence: tip 0 (crack 0) met crack 1 at N = 150"), reason
+    assert "coming apart" in reason and near.fronts.events[0].kind == "coalescence"
+    with pytest.raises(SingularStiffness):
+        _Loop.move_tips(loop(bond_at(0.0045, 0.0035)), ends)  # 8 mm below crack 1
+
+
 def test_initiation_starts_on_the_most_stretched_bond_of_its_box():
     """A crack that initiates takes the bond of largest tensile normal force in its box
     (uniform tension: a vertical bond), with that bond's facet as its direction."""

@@ -32,22 +32,26 @@ def random_plate():
     return plate(pk, x1 - x0, y1 - y0, 1.0, 0.003, 1e6, cal.kn, cal.ks)
 
 
-def _direct_energy(spec, solver, damage, broken):
+def _direct_energy(spec, solver, damage, broken, pinned=()):
     """f^T (x' - x) / 2 of direct sparse solves of K(D) x = f and K(D') x' = f, D' = D with
-    ``broken`` at 1, in the implicit solver's reduced dofs (J)."""
+    ``broken`` at 1 and the dofs ``pinned`` (full numbering) fixed as well, in the implicit
+    solver's reduced dofs (J)."""
     p = spec.packing
     free, f = solver._ref.free, solver._load
 
-    def solve(d):
+    def solve(d, dofs):
         rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii,
                                               spec.kn, spec.ks, d)
         n3 = 3 * p.n_particles
         k = sp.csc_matrix((vals, (rows, cols)), shape=(n3, n3))
-        return spla.spsolve(k[free][:, free], f[free])
+        x = np.zeros(n3)
+        x[dofs] = spla.spsolve(k[dofs][:, dofs], f[dofs])
+        return x
 
     after = damage.copy()
     after[broken] = 1.0
-    return 0.5 * float(f[free] @ (solve(after) - solve(damage)))
+    kept = np.setdiff1d(free, pinned)
+    return 0.5 * float(f @ (solve(after, kept) - solve(damage, free)))
 
 
 def _committed(spec, solver):
@@ -77,6 +81,29 @@ def test_break_energy_is_the_direct_solves_energy(random_plate):
     direct = [_direct_energy(random_plate, solver, damage, c) for c in cand]
     assert np.all(energy > 0)
     np.testing.assert_allclose(energy, direct, rtol=1e-12)
+
+
+def test_a_break_that_leaves_a_disc_hanging_releases_what_pinning_it_does(random_plate):
+    """Breaking one of the two bonds of a disc leaves it on one bond, free to turn about it
+    (S^-1 - F singular). Without load on the disc the mode carries none: the energy is that
+    of the direct solves with the disc's rotation fixed, as the solver pins it (measured
+    8.2e-11 relative, the pinned direct solve's round-off). A disc of the loaded top layer
+    would be torn off: inf."""
+    solver = ImplicitSolver.for_specimen(random_plate)
+    damage, _ = _committed(random_plate, solver)
+    contacts = random_plate.packing.contacts
+    intact, held = damage == 0.0, damage < 1.0
+    count = np.bincount(contacts[held].ravel(), minlength=random_plate.packing.n_particles)
+    loaded = (random_plate.load != 0).any(axis=1)
+    for disc, expect_finite in ((np.flatnonzero((count == 2) & ~loaded)[0], True),
+                                (np.flatnonzero((count == 2) & loaded)[0], False)):
+        bond = int(np.flatnonzero(intact & (contacts == disc).any(axis=1))[0])
+        energy = solver.break_energy([bond])[0]
+        assert np.isfinite(energy) == expect_finite
+        if expect_finite:
+            direct = _direct_energy(random_plate, solver, damage, bond,
+                                    pinned=[3 * disc + 2])
+            assert energy > 0 and energy == pytest.approx(direct, rel=3e-10, abs=0)
 
 
 def test_explicit_break_energy_agrees_with_the_implicit(random_plate):

@@ -94,6 +94,31 @@ def test_a_pair_hinged_on_one_bond_loses_its_two_modes_and_regains_them(random_p
     assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 1e-13
 
 
+def test_a_tip_toggling_a_free_body_reuses_its_factorisations(random_plate, monkeypatch):
+    """A tip bond set to 1 (its disc left on one bond: pinned), back to 0.5 and to 1 again
+    within a step, as the consistent scheme's trials do: one new factorisation in all (the
+    one before the pin is kept), not one per change, and each state that of a solver built at
+    that damage (measured 1.1e-15 in delta_bar)."""
+    from demfat.solvers import implicit
+
+    sp, disc = random_plate
+    pk = sp.packing
+    bonds = bonds_of(pk, [disc])
+    solver = ImplicitSolver.for_specimen(sp)
+    solver.set_damage(bonds[2:], 1.0)
+    solver.commit()
+    built = []
+    real = implicit.Reference
+    monkeypatch.setattr(implicit, "Reference", lambda *a: built.append(1) or real(*a))
+    for value in (1.0, 0.5, 1.0, 0.5, 1.0):
+        solver.set_damage(bonds[1:2], value)
+        damage = solver.damage()
+        fresh = ImplicitSolver(pk, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure, damage)
+        assert np.array_equal(solver.pinned, fresh.pinned)
+        assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 4e-15
+    assert len(built) == 1 + 5  # the solver's one, one for each fresh solver
+
+
 def test_a_loaded_disc_cut_loose_is_a_singular_stiffness(plate_factory):
     """A disc of the loaded top row with all its bonds broken: the specimen has come apart."""
     sp = plate_factory(4e-3)

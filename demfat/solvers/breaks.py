@@ -16,8 +16,12 @@ import scipy.linalg as sla
 
 from demfat.solvers.low_rank import SparseColumns
 
-#: det(S^-1 - F) below this share of det(S^-1): the break frees part of the specimen.
+#: An eigenvalue of S^-1 - F below this share of the largest: the break frees a mode.
 MECHANISM = 1e-12
+#: A freed mode whose share of the opening delta is below this carries no load (a disc left
+#: hanging on one bond, which the solver pins, ``demfat.mechanisms``); above it the break
+#: separates a loaded part of the specimen.
+UNLOADED = 1e-6
 
 
 def flexibilities(ref, base, contacts):
@@ -46,18 +50,25 @@ def flexibilities(ref, base, contacts):
 
 def released_energies(flex, delta_n, delta_s, kn, ks, damage):
     """U_c (J) of breaking each contact alone: delta^T (S^-1 - F)^-1 delta / 2 for
-    flexibilities ``flex`` (k, 2, 2), openings (m), stiffnesses (N/m) and damage; inf where
-    the break would leave a mechanism, 0 for a contact already broken."""
+    flexibilities ``flex`` (k, 2, 2), openings (m), stiffnesses (N/m) and damage; 0 for a
+    contact already broken.
+
+    A break that frees a mode (an eigenvalue of S^-1 - F near 0) is taken as the solver
+    takes it: a mode that carries no load (delta has no share along it: a disc left hanging,
+    pinned by the solver) releases nothing and is left out; a loaded one (a part of the
+    specimen separating) releases without bound, inf."""
     out = np.zeros(len(flex))
     for i in range(len(flex)):
         keep = 1.0 - damage[i]
         if not keep > 0.0:
             continue
         s_inv = np.diag([1.0 / (keep * kn[i]), 1.0 / (keep * ks[i])])
-        m = s_inv - flex[i]
-        if not np.linalg.det(m) > MECHANISM * np.linalg.det(s_inv):
+        lam, vec = np.linalg.eigh(s_inv - flex[i])
+        d = np.array([delta_n[i], delta_s[i]])
+        along = vec.T @ d
+        free = lam <= MECHANISM * lam.max()
+        if np.any(np.abs(along[free]) > UNLOADED * np.linalg.norm(d)):
             out[i] = np.inf
             continue
-        d = np.array([delta_n[i], delta_s[i]])
-        out[i] = 0.5 * float(d @ np.linalg.solve(m, d))
+        out[i] = 0.5 * float(np.sum(along[~free] ** 2 / lam[~free]))
     return out

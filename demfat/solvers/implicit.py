@@ -62,6 +62,7 @@ class ImplicitSolver:
         held = np.unique(3 * constraints[:, 0] + constraints[:, 1])  # the specimen's
         damage = np.array(damage, float)
         self._bodies = FreeBodies(packing, self._kn, self._ks, self._load, held, damage)
+        self._kept = {}  # pins -> (reference, base, pin bonds) factorised since the commit
         self._factorise(damage)
 
     @property
@@ -74,6 +75,7 @@ class ImplicitSolver:
         """Factorise K(damage) with the specimen's constraints and the free-body pins; the
         base of the updates starts empty at that damage."""
         fixed = self._bodies.fixed(damage)
+        self._pins_key = self._bodies.pins.tobytes()
         self._ref = Reference(self._packing, self._kn, self._ks, self._load, self._measure,
                               fixed, damage)
         self._d = self._ref.d0.copy()
@@ -96,8 +98,25 @@ class ImplicitSolver:
         self._d[contacts] = damage
         self._state_changed()
         if self._bodies.update(self._d, contacts, before):
-            self._factorise(self._d.copy())
+            self._repin()
         self._active.track(contacts, self._d)
+
+    def _repin(self):
+        """The factorisation for the new pins: the one kept for these pins since the last
+        commit, with every change since its base's commit as active contacts, else a new
+        one. A tip whose damage is set to 1 and back within a step (a free body forming and
+        vanishing with it) so costs one factorisation, not one each time."""
+        bodies = self._bodies
+        kept = self._kept.pop(bodies.pins.tobytes(), None)
+        self._kept = {self._pins_key: (self._ref, self._base, bodies.pin_bonds)}
+        if kept is None:
+            self._factorise(self._d.copy())
+            return
+        self._ref, self._base, bodies.pin_bonds = kept
+        self._pins_key = bodies.pins.tobytes()
+        self._active = ActiveUpdate(self._ref, self._base)
+        self._field = Field(self._ref, self._base, self._active)
+        self._active.track(np.flatnonzero(self._d != self._base.damage), self._d)
 
     def commit(self):
         """Move every damage change into the base (x_b = the current equilibrium); check the
@@ -109,6 +128,7 @@ class ImplicitSolver:
         self._active.reset({})
         self._state_changed()
         self._base.factor()
+        self._kept = {}
 
     def checkpoint(self):
         """What the solver carries between steps, as arrays (``demfat.solvers.checkpoint``);
@@ -119,6 +139,7 @@ class ImplicitSolver:
         """Back to a ``checkpoint`` of a solver built for the same specimen (at its initial
         damage, nothing committed): G0, its factorisation and x_b are those of the run that
         was checkpointed, bit for bit."""
+        self._kept = {}
         rebuild_base(self._base, self._active, state)
         self._d = np.array(state["damage"], float)
         self._base.factor()

@@ -16,12 +16,13 @@ class FreeBodies:
         self.held = held
         self._graph = bond_graph(packing.contacts, packing.n_particles)
         self.pins = self._search(damage, held, np.flatnonzero(damage >= 1.0), everywhere=True)
-        self._pin_bonds = None
+        #: broken bonds the pins may rest on, set by ``fixed`` for a factorisation
+        self.pin_bonds = None
 
     def fixed(self, damage):
         """Mask of the full dofs fixed (held or pinned) for a factorisation at ``damage``;
         while pins are held, every broken bond is one they may rest on."""
-        self._pin_bonds = (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
+        self.pin_bonds = (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
         fixed = np.zeros(3 * self._packing.n_particles, bool)
         fixed[self.held] = True
         fixed[self.pins] = True
@@ -42,7 +43,7 @@ class FreeBodies:
         """After a change of ``contacts`` (from damage ``before``) to ``d``: new free bodies
         where they reached D = 1, or pins that no longer hold where a bond they may rest on
         healed. True if the pins changed (the stiffness is then to be factorised anew)."""
-        if (self._pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
+        if (self.pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
             pins = self._search(d, self.held, np.flatnonzero(d >= 1.0), everywhere=True)
         else:
             new = contacts[(d[contacts] >= 1.0) & (before < 1.0)]
