@@ -318,11 +318,7 @@ class _Loop:
         try:
             self.solver.commit()
         except SingularStiffness as exc:  # the bonds just broken cut the specimen apart
-            for k in np.flatnonzero(ends):
-                event = self.fronts.ligament(k, int(t.tips[k]), t.n_cycles)
-                if event is not None:
-                    return f"{_event_reason(event)}, the specimen coming apart ({exc})"
-            raise
+            return _parted_reason(self, ends, exc)
         damage = self.solver.damage()
         for k in np.flatnonzero(ends):
             event = self.fronts.broken(k, int(t.tips[k]), t.n_cycles)
@@ -340,6 +336,18 @@ class _Loop:
         start_contacts(t, self.solver, ends, self.s.d1)
         self.consistent.reset()
         return None
+
+
+def _parted_reason(loop, ends, exc):
+    """The stop reason when the bonds the ``ends`` tips just broke cut the specimen apart: a
+    coalescence where one lies within the tip search radius of another crack's broken bonds
+    (``CrackFronts.ligament``); otherwise the singular stiffness goes on up."""
+    t = loop.t
+    for k in np.flatnonzero(ends):
+        event = loop.fronts.ligament(k, int(t.tips[k]), t.n_cycles)
+        if event is not None:
+            return f"{_event_reason(event)}, the specimen coming apart ({exc})"
+    raise exc
 
 
 def _fracture_reason(loop, exc):

@@ -98,25 +98,8 @@ class ImplicitSolver:
         self._d[contacts] = damage
         self._state_changed()
         if self._bodies.update(self._d, contacts, before):
-            self._repin()
+            _repin(self)
         self._active.track(contacts, self._d)
-
-    def _repin(self):
-        """The factorisation for the new pins: the one kept for these pins since the last
-        commit, with every change since its base's commit as active contacts, else a new
-        one. A tip whose damage is set to 1 and back within a step (a free body forming and
-        vanishing with it) so costs one factorisation, not one each time."""
-        bodies = self._bodies
-        kept = self._kept.pop(bodies.pins.tobytes(), None)
-        self._kept = {self._pins_key: (self._ref, self._base, bodies.pin_bonds)}
-        if kept is None:
-            self._factorise(self._d.copy())
-            return
-        self._ref, self._base, bodies.pin_bonds = kept
-        self._pins_key = bodies.pins.tobytes()
-        self._active = ActiveUpdate(self._ref, self._base)
-        self._field = Field(self._ref, self._base, self._active)
-        self._active.track(np.flatnonzero(self._d != self._base.damage), self._d)
 
     def commit(self):
         """Move every damage change into the base (x_b = the current equilibrium); check the
@@ -211,18 +194,8 @@ class ImplicitSolver:
         return (x * self._scale).reshape(-1, 3)  # theta = phi / r
 
     def reactions(self):
-        """Support reactions K u - f at the constrained dofs (N, N, N m); zero when the
-        constraints only remove rigid-body modes of a self-equilibrated load."""
-        p = self._packing
-        rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii,
-                                              self._kn, self._ks, self._d)
-        n3 = 3 * p.n_particles
-        k = sp.coo_matrix((vals, (rows, cols)), shape=(n3, n3)).tocsr()
-        x = np.zeros(n3)
-        x[self._ref.free] = self._field.full(self._d)
-        r = (k @ x - self._load) / self._scale
-        fixed = np.setdiff1d(np.arange(n3), self._ref.free)
-        return r[fixed]
+        """Support reactions at the constrained dofs (``support_reactions``)."""
+        return support_reactions(self)
 
 
 def _positions(ids, contacts):
@@ -234,3 +207,36 @@ def _positions(ids, contacts):
     order = np.argsort(ids, kind="stable")
     at = order[np.minimum(np.searchsorted(ids[order], contacts), len(ids) - 1)]
     return at if (ids[at] == contacts).all() else None
+
+
+def _repin(solver):
+    """The factorisation for the new pins: the one kept for these pins since the last
+    commit, with every change since its base's commit as active contacts, else a new
+    one. A tip whose damage is set to 1 and back within a step (a free body forming and
+    vanishing with it) so costs one factorisation, not one each time."""
+    bodies = solver._bodies
+    kept = solver._kept.pop(bodies.pins.tobytes(), None)
+    solver._kept = {solver._pins_key: (solver._ref, solver._base, bodies.pin_bonds)}
+    if kept is None:
+        solver._factorise(solver._d.copy())
+        return
+    solver._ref, solver._base, bodies.pin_bonds = kept
+    solver._pins_key = bodies.pins.tobytes()
+    solver._active = ActiveUpdate(solver._ref, solver._base)
+    solver._field = Field(solver._ref, solver._base, solver._active)
+    solver._active.track(np.flatnonzero(solver._d != solver._base.damage), solver._d)
+
+
+def support_reactions(solver):
+    """Support reactions K u - f at the constrained dofs (N, N, N m); zero when the
+    constraints only remove rigid-body modes of a self-equilibrated load."""
+    p = solver._packing
+    rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii,
+                                          solver._kn, solver._ks, solver._d)
+    n3 = 3 * p.n_particles
+    k = sp.coo_matrix((vals, (rows, cols)), shape=(n3, n3)).tocsr()
+    x = np.zeros(n3)
+    x[solver._ref.free] = solver._field.full(solver._d)
+    r = (k @ x - solver._load) / solver._scale
+    fixed = np.setdiff1d(np.arange(n3), solver._ref.free)
+    return r[fixed]
