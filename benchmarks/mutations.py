@@ -81,8 +81,8 @@ MUTATIONS = (
          "        tied = np.flatnonzero(score > 0)\n", 1),)),
     Mutation("g1", "energy tip rule: the break's Woodbury term with the wrong sign, "
                    "(S^-1 + F)^-1 in place of (S^-1 - F)^-1", (
-        ("demfat/solvers/breaks.py", "        m = s_inv - flex[i]", "        m = s_inv + flex[i]",
-         1),)),
+        ("demfat/solvers/breaks.py", "np.linalg.eigh(s_inv - flex[i])",
+         "np.linalg.eigh(s_inv + flex[i])", 1),)),
     Mutation("g2", "energy tip rule: the candidates ranked by U_c, not U_c / l_c", (
         ("demfat/tipsearch.py",
          "        return energy / extension_length(self.packing, cand, np.asarray(direction, float))",
