@@ -6,6 +6,9 @@ import numpy as np
 
 from demfat.bond_graph import bond_graph
 
+#: Whole-packing searches remembered (the oldest forgotten first).
+SEARCHES_KEPT = 8
+
 
 class FreeBodies:
     """The pins (full dofs) at the current damage, beyond the specimen's ``held`` dofs; ``load``
@@ -18,6 +21,9 @@ class FreeBodies:
         self.pins = self._search(damage, held, np.flatnonzero(damage >= 1.0), everywhere=True)
         #: broken bonds the pins may rest on, set by ``fixed`` for a factorisation
         self.pin_bonds = None
+        #: pins of the whole-packing searches, by the set of broken bonds they were made for
+        #: (a tip whose trials go to D = 1 and back repeats the same two)
+        self._searched = {}
 
     def fixed(self, damage):
         """Mask of the full dofs fixed (held or pinned) for a factorisation at ``damage``;
@@ -44,7 +50,13 @@ class FreeBodies:
         where they reached D = 1, or pins that no longer hold where a bond they may rest on
         healed. True if the pins changed (the stiffness is then to be factorised anew)."""
         if (self.pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
-            pins = self._search(d, self.held, np.flatnonzero(d >= 1.0), everywhere=True)
+            broken = np.flatnonzero(d >= 1.0)
+            pins = self._searched.get(broken.tobytes())
+            if pins is None:
+                pins = self._search(d, self.held, broken, everywhere=True)
+                if len(self._searched) >= SEARCHES_KEPT:
+                    self._searched.pop(next(iter(self._searched)))
+                self._searched[broken.tobytes()] = pins
         else:
             new = contacts[(d[contacts] >= 1.0) & (before < 1.0)]
             if not len(new):
