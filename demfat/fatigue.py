@@ -325,9 +325,10 @@ class _Loop:
             if event is not None:
                 return _event_reason(event)
         for k in np.flatnonzero(ends):
+            path = t.path_of(k)  # a tip that initiated has no faces behind its first bond
             tip = self.search.next_tip(self.solver, damage, int(t.tips[k]),
-                                       np.delete(t.tips, k), t.direction_of(k),
-                                       t.path_of(k))
+                                       np.delete(t.tips, k),
+                                       t.direction_of(k) if len(path) > 1 else None, path)
             if tip is None:
                 return (f"no intact contact in tension within {self.s.tip_radius:g} mean "
                         f"diameters of tip {k} (specimen separated)")

@@ -2,6 +2,7 @@
 tip, the energy released by several tips, coalescence events and the result's crack paths."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -338,3 +339,18 @@ def test_a_bond_bridging_the_broken_facets_is_the_next_tip(inclined):
         tension = _Tension(force / kn)
         assert (search.next_tip(tension, damage, old, [], e, path) == skipped) == expected
         assert search.next_tip(tension, damage, old, [], e) != skipped
+
+
+def test_a_crack_initiated_at_an_edge_grows_into_the_plate(tmp_path):
+    """cases/hole_random.toml: the tip that initiates beside the left edge has no faces behind
+    its first bond, so its first move searches on every side; it grows into the plate (18 mm
+    in by a/b = 0.5, measured), where a search that left out the half-plane its facet's
+    arbitrary sense points away from ran down the edge and ended "through" in 30 steps."""
+    from demfat.case import load_case
+    from demfat.simulation import run_case
+
+    case = load_case(Path(__file__).resolve().parents[1] / "cases" / "hole_random.toml")
+    out = tmp_path / "hole.h5"
+    summary = run_case(case, out)
+    assert summary.status == "complete" and "through" not in summary.stop_reason
+    assert _position(out)[-1, 0, 0] > 0.012
