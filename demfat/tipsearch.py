@@ -30,8 +30,8 @@ then stay intact behind the tip and hold the faces together (bridges, docs/packi
 facets of the tip's path near the tip (the path's facets in order along the crack direction,
 each gap the segment between their nearest end points), is the next tip before any other: the
 bridge the rule ranks first, unless the largest force of the bridges is less than
-``BRIDGE_SHARE`` of the largest force ahead (such a bridge holds the faces with almost nothing, and a tip on it sheds
-almost no energy while the other tips grow; docs/cracks.md).
+``BRIDGE_SHARE`` of the largest force ahead (such a bridge holds the faces with almost
+nothing, and a tip on it sheds almost no energy while the other tips grow; docs/cracks.md).
 """
 
 import numpy as np
