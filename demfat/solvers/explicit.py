@@ -131,31 +131,8 @@ class ExplicitSolver:
 
     def break_energy(self, contacts):
         """Energy (J) the specimen would release under its constant load if each of
-        ``contacts`` broke alone: f^T (u' - u) / 2 (Clapeyron) from one relaxation per
-        contact with it broken, warm-started from the current state, which is restored after
-        each; their sweeps count in the totals. inf where the relaxation does not converge
-        within 50 times the sweeps of the last equilibrium (at least ``TRIAL_SWEEPS``): the
-        break would free part of the specimen."""
-        self._equilibrate()
-        work = float(np.sum(self._load * self._u))
-        state = self.checkpoint()
-        out = np.empty(len(np.atleast_1d(contacts)))
-        spent = solves = 0
-        cap, self._max_sweeps = self._max_sweeps, min(self._max_sweeps,
-                                                      max(TRIAL_SWEEPS, 50 * self.last_sweeps))
-        for i, c in enumerate(np.atleast_1d(np.asarray(contacts, np.int64)).tolist()):
-            self.set_damage([c], 1.0)
-            try:
-                self._equilibrate()
-                out[i] = 0.5 * (float(np.sum(self._load * self._u)) - work)
-            except NotConverged:
-                out[i] = np.inf
-            spent, solves = spent + self.last_sweeps, solves + 1
-            self.restore(state)
-        self._max_sweeps = cap
-        self.sweeps_total += spent
-        self.solves += solves
-        return out
+        ``contacts`` broke alone (``trial_breaks``)."""
+        return trial_breaks(self, contacts)
 
     def delta_bar(self):
         self._equilibrate()
@@ -208,3 +185,32 @@ class ExplicitSolver:
         value = self.sweeps_total - self._taken
         self._taken = self.sweeps_total
         return value
+
+
+def trial_breaks(solver, contacts):
+    """Energy (J) the specimen would release under its constant load if each of
+    ``contacts`` broke alone, for an ``ExplicitSolver``: f^T (u' - u) / 2 (Clapeyron) from one relaxation per
+    contact with it broken, warm-started from the current state, which is restored after
+    each; their sweeps count in the totals. inf where the relaxation does not converge
+    within 50 times the sweeps of the last equilibrium (at least ``TRIAL_SWEEPS``): the
+    break would free part of the specimen."""
+    solver._equilibrate()
+    work = float(np.sum(solver._load * solver._u))
+    state = solver.checkpoint()
+    out = np.empty(len(np.atleast_1d(contacts)))
+    spent = solves = 0
+    cap = solver._max_sweeps
+    solver._max_sweeps = min(cap, max(TRIAL_SWEEPS, 50 * solver.last_sweeps))
+    for i, c in enumerate(np.atleast_1d(np.asarray(contacts, np.int64)).tolist()):
+        solver.set_damage([c], 1.0)
+        try:
+            solver._equilibrate()
+            out[i] = 0.5 * (float(np.sum(solver._load * solver._u)) - work)
+        except NotConverged:
+            out[i] = np.inf
+        spent, solves = spent + solver.last_sweeps, solves + 1
+        solver.restore(state)
+    solver._max_sweeps = cap
+    solver.sweeps_total += spent
+    solver.solves += solves
+    return out
