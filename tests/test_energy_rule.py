@@ -80,7 +80,7 @@ def test_break_energy_is_the_direct_solves_energy(random_plate):
     energy = solver.break_energy(cand)
     direct = [_direct_energy(random_plate, solver, damage, c) for c in cand]
     assert np.all(energy > 0)
-    np.testing.assert_allclose(energy, direct, rtol=1e-12)
+    np.testing.assert_allclose(energy, direct, rtol=6e-13)
 
 
 def test_a_break_that_leaves_a_disc_hanging_releases_what_pinning_it_does(random_plate):
@@ -103,7 +103,7 @@ def test_a_break_that_leaves_a_disc_hanging_releases_what_pinning_it_does(random
         if expect_finite:
             direct = _direct_energy(random_plate, solver, damage, bond,
                                     pinned=[3 * disc + 2])
-            assert energy > 0 and energy == pytest.approx(direct, rel=3e-10, abs=0)
+            assert energy > 0 and energy == pytest.approx(direct, rel=2.5e-10, abs=0)
 
 
 def test_explicit_break_energy_agrees_with_the_implicit(random_plate):

@@ -115,7 +115,7 @@ def test_a_tip_toggling_a_free_body_reuses_its_factorisations(random_plate, monk
         damage = solver.damage()
         fresh = ImplicitSolver(pk, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure, damage)
         assert np.array_equal(solver.pinned, fresh.pinned)
-        assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 4e-15
+        assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 3.3e-15
     assert len(built) == 1 + 5  # the solver's one, one for each fresh solver
 
 
