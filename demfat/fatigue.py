@@ -324,11 +324,12 @@ class _Loop:
             event = self.fronts.broken(k, int(t.tips[k]), t.n_cycles)
             if event is not None:
                 return _event_reason(event)
-        for k in np.flatnonzero(ends):
-            path = t.path_of(k)  # a tip that initiated has no faces behind its first bond
-            tip = self.search.next_tip(self.solver, damage, int(t.tips[k]),
-                                       np.delete(t.tips, k),
-                                       t.direction_of(k) if len(path) > 1 else None, path)
+        moving = np.flatnonzero(ends)
+        paths = [t.path_of(k) for k in moving]
+        # a tip that initiated has no faces behind its first bond: any side
+        directions = [t.direction_of(k) if len(p) > 1 else None for k, p in zip(moving, paths)]
+        tips = self.search.next_tips(self.solver, damage, t.tips, moving, directions, paths)
+        for k, tip in zip(moving, tips):
             if tip is None:
                 return (f"no intact contact in tension within {self.s.tip_radius:g} mean "
                         f"diameters of tip {k} (specimen separated)")

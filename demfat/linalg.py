@@ -158,17 +158,18 @@ def sparse_triangular_solve(indptr, indices, data, diag, unit, parent, rhs_index
     for t in range(len(rhs_index)):
         for r in range(m):
             work[rhs_index[t], r] += rhs_value[t, r]
+    xj = np.empty(m)  # x_j held apart from work: the compiler need not reload it per entry
     for t in range(count):
         j = order[t]
-        if not unit:
-            for r in range(m):
-                work[j, r] /= diag[j]
+        for r in range(m):
+            xj[r] = work[j, r] if unit else work[j, r] / diag[j]
+            work[j, r] = xj[r]
         for q in range(indptr[j], indptr[j + 1]):
             i = indices[q]
             if i > j:
                 lij = data[q]
                 for r in range(m):
-                    work[i, r] -= lij * work[j, r]
+                    work[i, r] -= lij * xj[r]
     values = np.empty((count, m))
     for t in range(count):
         j = order[t]
@@ -220,6 +221,20 @@ def sparse_dots(offsets, indices, values, dense):
         for q in range(offsets[k], offsets[k + 1]):
             s += values[q] * dense[indices[q]]
         out[k] = s
+    return out
+
+
+@njit(**JIT)
+def sparse_dots_many(offsets, indices, values, dense):
+    """``sparse_dots`` with each of the m columns of ``dense`` (n, m): (k, m), every entry
+    summed in the order ``sparse_dots`` sums it, each sparse vector read once for all m."""
+    k, m = len(offsets) - 1, dense.shape[1]
+    out = np.zeros((k, m))
+    for v in range(k):
+        for q in range(offsets[v], offsets[v + 1]):
+            a, i = values[q], indices[q]
+            for r in range(m):
+                out[v, r] += a * dense[i, r]
     return out
 
 

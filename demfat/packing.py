@@ -6,6 +6,7 @@ from q. All lengths in metres.
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -29,9 +30,10 @@ class Packing:
     def n_contacts(self) -> int:
         return len(self.contacts)
 
-    @property
+    @cached_property
     def facet_length(self) -> np.ndarray:
-        """(n_contacts,) length of each bond's facet, m."""
+        """(n_contacts,) length of each bond's facet, m (computed once: the tips read it at
+        every move)."""
         return np.linalg.norm(self.facets[:, 1] - self.facets[:, 0], axis=1)
 
     @property

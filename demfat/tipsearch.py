@@ -68,6 +68,7 @@ class TipSearch:
         self.slack = 1e-9 * specimen.packing.mean_diameter  #: m, a sideways point's round-off
         self.by_x = np.argsort(self.points[:, 0], kind="stable")
         self.sorted_x = self.points[self.by_x, 0]
+        self._memo = None  #: contact -> U_c (J) within ``next_tips``
 
     def near(self, contact):
         """Contacts whose point lies within the search radius of ``contact``'s point."""
@@ -114,6 +115,40 @@ class TipSearch:
         ``BRIDGE_SHARE`` of the largest ahead. Of candidates tied to ``TIE`` (the two ends of
         a symmetric ligament) the one nearest ``old``. The energy rule needs the damage
         committed."""
+        cand, bridges = self._candidates(damage, old, taken, direction, path)
+        front, force = self._first(solver, cand, old, direction)
+        bridge, bridge_force = self._first(solver, bridges, old, direction)
+        if bridge is not None and bridge_force >= BRIDGE_SHARE * force:
+            return bridge
+        return front
+
+    def next_tips(self, solver, damage, tips, moving, directions, paths):
+        """``next_tip`` of the tips ``moving`` in turn (``tips``: every tip's contact; none
+        takes another's, the new contacts of those moved before it included), with their
+        ``directions`` and ``paths``: the new contacts, up to the first None. Under the
+        energy rule every candidate of them all is weighed in one call of the solver's
+        ``break_energy`` (the implicit solver: one batch of sparse solves)."""
+        tips = np.array(tips, np.int64)
+        self._memo = {}
+        try:
+            if self.rule == "energy" and len(moving):
+                want = [self._weighed(solver, c)
+                        for k, d, p in zip(moving, directions, paths)
+                        for c in self._candidates(damage, int(tips[k]), np.delete(tips, k), d, p)]
+                self._energies(solver, np.unique(np.concatenate(want)))
+            out = []
+            for k, d, p in zip(moving, directions, paths):
+                out.append(self.next_tip(solver, damage, int(tips[k]), np.delete(tips, k), d, p))
+                if out[-1] is None:
+                    break
+                tips[k] = out[-1]
+            return out
+        finally:
+            self._memo = None
+
+    def _candidates(self, damage, old, taken, direction, path):
+        """The intact contacts near ``old`` not in ``taken`` and not behind it, and of them
+        the bridges of ``path`` (``next_tip``)."""
         near = self.near(old)
         cand = np.setdiff1d(near[damage[near] == 0.0], taken)
         bridges = cand[:0]
@@ -122,11 +157,16 @@ class TipSearch:
         if direction is not None and len(cand):
             ahead = (self.points[cand] - self.points[old]) @ np.asarray(direction, float)
             cand = cand[ahead >= -self.slack]
-        front, force = self._first(solver, cand, old, direction)
-        bridge, bridge_force = self._first(solver, bridges, old, direction)
-        if bridge is not None and bridge_force >= BRIDGE_SHARE * force:
-            return bridge
-        return front
+        return cand, bridges
+
+    def _weighed(self, solver, cand):
+        """The contacts of ``cand`` whose tensile normal force is at least ``ENERGY_SHARE``
+        of the largest: those the energy rule weighs."""
+        if not len(cand):
+            return cand
+        score = self.kn[cand] * solver.contact_displacements(cand)[0]
+        top = float(score.max())
+        return cand[score >= ENERGY_SHARE * top] if top > 0 else cand[:0]
 
     def _first(self, solver, cand, old, direction):
         """The contact of ``cand`` the rule ranks first (ties: nearest ``old``) and the
@@ -150,7 +190,18 @@ class TipSearch:
     def release_rates(self, solver, cand, direction):
         """U_c / l_c (J/m) of ``cand``: the energy each one's complete break would release
         per unit crack extension along the unit ``direction`` (None: its facet length)."""
-        energy = solver.break_energy(cand)
+        energy = self._energies(solver, cand)
         if direction is None:
             return energy / self.packing.facet_length[cand]
         return energy / extension_length(self.packing, cand, np.asarray(direction, float))
+
+    def _energies(self, solver, cand):
+        """The solver's ``break_energy`` of ``cand``; within ``next_tips``, each contact's
+        once."""
+        memo = self._memo
+        if memo is None:
+            return solver.break_energy(cand)
+        new = [c for c in cand.tolist() if c not in memo]
+        if new:
+            memo.update(zip(new, solver.break_energy(np.array(new, np.int64)).tolist()))
+        return np.array([memo[c] for c in cand.tolist()], float)

@@ -196,3 +196,45 @@ def test_lattice_cracks_take_the_same_bonds_under_both_rules(kind):
     for k in hf[0]:
         assert np.array_equal(np.concatenate([r[k] for r in hf]),
                               np.concatenate([r[k] for r in he]), equal_nan=True), k
+
+
+class _Counting(_Candidates):
+    """``_Candidates`` that records each call of ``break_energy``."""
+
+    def __init__(self, force, energy):
+        super().__init__(force, energy)
+        self.calls = []
+
+    def break_energy(self, contacts):
+        self.calls.append(np.asarray(contacts).tolist())
+        return super().break_energy(contacts)
+
+
+def test_tips_moving_together_weigh_their_candidates_in_one_call(random_plate):
+    """``next_tips`` of two tips takes what ``next_tip`` takes for each in turn (the second
+    not taking the first's new contact) and asks the solver for the energies of all their
+    candidates once, each contact once."""
+    spec = dataclasses.replace(random_plate, kn=np.ones(random_plate.packing.n_contacts))
+    search = TipSearch(spec)
+    first = int(spec.tips[0])
+    tips = np.array([first, search.near(first)[3]], np.int64)  # two tips side by side
+    rng = np.random.default_rng(4)
+    m = spec.packing.n_contacts
+    force, energy = rng.uniform(0.5, 1.0, m), rng.uniform(1.0, 2.0, m)  # all within the share
+    damage = np.zeros(m)
+    damage[tips] = 0.5
+    # the first tip's best candidate is the second's too: the second must take another
+    both = np.intersect1d(search.near(int(tips[0])), search.near(int(tips[1])))
+    both = both[damage[both] == 0.0]
+    assert len(both) > 3
+    energy[both[0]] = 1e3
+    solver = _Counting(force, energy)
+    one = [search.next_tip(solver, damage, int(tips[0]), tips[1:])]
+    moved = tips.copy()
+    moved[0] = one[0]
+    one.append(search.next_tip(solver, damage, int(tips[1]), moved[:1]))
+    solver.calls.clear()
+    got = search.next_tips(solver, damage, tips, [0, 1], [None, None], [(), ()])
+    assert got == one and got[0] != got[1]
+    weighed = [c for call in solver.calls for c in call]
+    assert len(solver.calls) == 1 and len(weighed) == len(set(weighed))

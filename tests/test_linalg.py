@@ -351,3 +351,54 @@ def test_reach_is_the_sorted_union_of_tree_paths():
     got = reach(parent, starts, mark, found)
     assert got.tolist() == sorted(want)
     assert mark.sum() == len(want) + len(premarked)
+
+
+@pytest.mark.parametrize("backend, symmetric", ROUTES)
+def test_batched_split_is_each_contacts_own_bit_for_bit(plate_factory, monkeypatch, backend,
+                                                        symmetric):
+    """``split_many`` of several contacts (two sharing a particle, two far apart) in one
+    solve gives each contact the reach and the values ``split`` gives it alone, bit for bit,
+    on every route of the factorisation; the scratch arrays come back clean."""
+    sp_ = plate_factory(4e-3)
+    monkeypatch.setattr(SparseFactor, "backend", backend)
+    solver = ImplicitSolver.for_specimen(sp_)
+    ref, factor = solver._ref, solver._ref.k0
+    factor._symmetric = symmetric
+    p, q = sp_.packing.contacts[sp_.tips[0]]
+    shared = np.flatnonzero((sp_.packing.contacts == p).any(1))[:2]
+    ids = [*shared.tolist(), int(sp_.tips[1]), 5, 900]
+    pairs = []
+    for c in ids:
+        dofs, bn, bs = ref.rows([c])
+        keep = (bn[0] != 0) | (bs[0] != 0)
+        pairs.append((dofs[0][keep], np.column_stack([bn[0][keep], bs[0][keep]])))
+    together = factor.split_many(pairs)
+    for pair, got in zip(pairs, together):
+        alone = factor.split(*pair)
+        for (va, wa), (vb, wb) in zip(alone, got):
+            for x, y in ((va, vb), (wa, wb)):
+                assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1])
+    assert not factor._mark.any() and not factor._work.any()
+
+
+def test_batched_couplings_are_each_contacts_own(plate_factory):
+    """``Base.couplings`` of several contacts, some with rows of earlier base columns
+    stored, equals the dots of every base W factor with each one's V factors, bit for bit."""
+    sp_ = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp_)
+    line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
+    base, ref = solver._base, solver._ref
+    solver.set_damage(line[:, 3], [0.3, 0.6])
+    solver.commit()
+    early = [int(line[0, 6]), int(line[1, 6])]
+    base.couplings(early)  # stored against the first base columns
+    solver.set_damage(line[:, 4], [0.2, 0.5])
+    solver.commit()
+    contacts = [*early, int(line[0, 8]), 5, 900, int(line[1, 9]), 7, 11, 13, 17]
+    got = base.couplings(contacts)
+    for c, rows in zip(contacts, got):
+        fresh = np.empty((2 * len(base.ids), 2))
+        for j, v in enumerate(ref.factors(c)[:2]):
+            fresh[:, j] = base.w_cols.dots(ref.k0.scatter(v))
+            ref.k0.clear(v)
+        assert np.array_equal(rows, fresh)

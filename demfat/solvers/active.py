@@ -62,6 +62,7 @@ class ActiveUpdate:
         self.ids = ids
         if not len(ids):
             return
+        ref.prefetch(ids.tolist())
         factors = [ref.factors(c) for c in ids.tolist()]
         v_cols = [f[i] for f in factors for i in (0, 1)]
         w_active = SparseColumns()
@@ -72,8 +73,8 @@ class ActiveUpdate:
         for j, v in enumerate(v_cols):
             ga0[:, j] = w_active.dots(ref.k0.scatter(v))
             ref.k0.clear(v)
-        for k, c in enumerate(ids.tolist()):
-            p[:, 2 * k:2 * k + 2] = base.coupling(c)
+        for k, rows in enumerate(base.couplings(ids.tolist())):
+            p[:, 2 * k:2 * k + 2] = rows
         ga0 = 0.5 * (ga0 + ga0.T)  # symmetric up to round-off
         self.ga0, self.p = ga0, p
         self.ha = ref.project(ids, ref.yg)

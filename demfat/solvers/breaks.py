@@ -30,6 +30,7 @@ def flexibilities(ref, base, contacts):
     k = len(contacts)
     out = np.empty((k, 2, 2))
     p = np.empty((2 * len(base.ids), 2 * k))
+    ref.prefetch(contacts)
     for i, c in enumerate(contacts):
         vn, vs, wn, ws = ref.factors(c)
         own = SparseColumns()
@@ -37,8 +38,9 @@ def flexibilities(ref, base, contacts):
         for j, v in enumerate((vn, vs)):
             out[i, :, j] = own.dots(ref.k0.scatter(v))
             ref.k0.clear(v)
-        if len(base.ids):
-            p[:, 2 * i:2 * i + 2] = base.coupling(c)
+    if len(base.ids):
+        for i, rows in enumerate(base.couplings(contacts)):
+            p[:, 2 * i:2 * i + 2] = rows
     out = 0.5 * (out + out.transpose(0, 2, 1))  # symmetric up to round-off
     if base.lu is not None:
         q = base.w[:, None] * sla.lu_solve(base.lu, p)  # W C^-1 P

@@ -15,7 +15,7 @@ import ctypes
 import numpy as np
 
 from demfat.solvers.cholmod_lib import DirectFactor, library, supernodes
-from demfat.linalg import (elimination_tree, sparse_triangular_solve,
+from demfat.linalg import (elimination_tree, reach, sparse_triangular_solve,
                            unit_lower_from_cholesky, unit_lower_from_supernodes,
                            unit_lower_solve, unit_lower_transpose_solve,
                            unit_lower_transpose_solve_at)
@@ -165,7 +165,6 @@ class SparseFactor:
         del ordered, order
         self._ut = None
         self._work = np.zeros(n)
-        self._work2 = np.zeros((n, 2))
         self._mark = np.zeros(n, np.bool_)
         self._stack = np.empty(n, np.int32)  # the reach: indices of V and W
 
@@ -229,19 +228,45 @@ class SparseFactor:
         """Sparse factors of two local vectors u_r (``coef[:, r]`` at reduced ``dofs``, the same
         rows): returns [(V, W)] per vector, each (indices, values), with V = L^-1 Pr u and
         W = U^-T Pc^T u, so that u^T K0^-1 v = W_u . V_v. Both share one reach."""
+        return self.split_many([(dofs, coef)])[0]
+
+    def split_many(self, pairs):
+        """``split`` of several pairs (dofs, coef) in one sparse solve: the reach of their
+        union is walked once, so the columns every path shares (the top separators', dense,
+        most of the work) are read once for all. Each pair keeps its own reach; its values
+        are those ``split`` gives alone, bit for bit (the other pairs' columns add zeros)."""
+        dofs = np.unique(np.concatenate([d for d, _ in pairs]))
+        coef = np.zeros((len(dofs), 2 * len(pairs)))
+        for j, (d, c) in enumerate(pairs):
+            coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
+        work = np.zeros((len(self._work), coef.shape[1]))
         idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._parent,
-                                         self._perm_r[dofs], coef, self._work2, self._mark,
+                                         self._perm_r[dofs], coef, work, self._mark,
                                          self._stack)
-        if self._symmetric:
-            w = v / self._udiag[idx, None]
-            return [((idx, v[:, r].copy()), (idx, w[:, r].copy())) for r in range(2)]
-        if self._ut is None:
-            ut = self.lu.U.tocsr()  # the CSC arrays of U^T
-            self._ut = (ut.indptr, ut.indices, ut.data)
-        idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._parent,
-                                           self._perm_c[dofs], coef, self._work2, self._mark,
-                                           self._stack)
-        return [((idx, v[:, r].copy()), (idx_w, w[:, r].copy())) for r in range(2)]
+        if not self._symmetric:
+            if self._ut is None:
+                ut = self.lu.U.tocsr()  # the CSC arrays of U^T
+                self._ut = (ut.indptr, ut.indices, ut.data)
+            idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._parent,
+                                               self._perm_c[dofs], coef, work, self._mark,
+                                               self._stack)
+        out = []
+        for j, (d, _) in enumerate(pairs):
+            own = self._own(idx, self._perm_r[d])
+            vj = v[own, 2 * j:2 * j + 2]
+            if self._symmetric:
+                vi, wi, wj = idx[own], idx[own], vj / self._udiag[idx[own], None]
+            else:
+                own_w = self._own(idx_w, self._perm_c[d])
+                vi, wi, wj = idx[own], idx_w[own_w], w[own_w, 2 * j:2 * j + 2]
+            out.append([((vi, vj[:, r].copy()), (wi, wj[:, r].copy())) for r in range(2)])
+        return out
+
+    def _own(self, union, rows):
+        """Positions in the sorted ``union`` of the reach of ``rows`` alone."""
+        own = reach(self._parent, rows, self._mark, self._stack)
+        self._mark[own] = False
+        return np.searchsorted(union, own)
 
     def _forward(self, vectors, coefficients, packed=None):
         """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted): the

@@ -13,7 +13,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from demfat.errors import SingularStiffness
-from demfat.linalg import sparse_dots
+from demfat.linalg import sparse_dots, sparse_dots_many
+from demfat.solvers.reference import BATCH
 
 #: Reciprocal condition number below which a capacitance matrix is taken as singular.
 RCOND_MIN = 1e-12
@@ -71,6 +72,11 @@ class SparseColumns:
         return sparse_dots(self._offsets[start:self._count + 1], self._indices, self._values,
                            dense)
 
+    def dots_many(self, dense, start=0):
+        """``dots`` with each column of ``dense`` (n, m): (vectors, m)."""
+        return sparse_dots_many(self._offsets[start:self._count + 1], self._indices,
+                                self._values, dense)
+
 
 class Base:
     """Contacts in the order they entered (``ids``, in ``batches``), G0 = U_b^T K0^-1 U_b,
@@ -98,18 +104,27 @@ class Base:
         """Contact c's rows of P = U_b^T K0^-1 U_a, (2 m, 2): the W factor of every base
         column dotted with c's V factors. Each entry is a K0 form of one pair of contacts and
         never changes, so only the base columns added since c's last call are computed."""
-        have = self._coupling.get(c)
-        done = 0 if have is None else len(have)
+        return self.couplings([c])[0]
+
+    def couplings(self, contacts):
+        """``coupling`` of each of ``contacts``, the base columns read once for ``BATCH`` of
+        them (``sparse_dots_many``; the same sums, bit for bit)."""
         total = 2 * len(self.ids)
-        if done < total:
-            k0 = self._ref.k0
-            new = np.empty((total - done, 2))
-            for r, v in enumerate(self._ref.factors(c)[:2]):
-                new[:, r] = self.w_cols.dots(k0.scatter(v), done)
-                k0.clear(v)
-            have = new if have is None else np.concatenate([have, new])
-            self._coupling[c] = have
-        return have
+        done = {c: len(self._coupling.get(c, ())) for c in contacts}
+        todo = [c for c in dict.fromkeys(contacts) if done[c] < total]
+        for start in range(0, len(todo), BATCH):
+            part = todo[start:start + BATCH]
+            first = min(done[c] for c in part)
+            vectors = [v for c in part for v in self._ref.factors(c)[:2]]
+            dense = np.zeros((self._ref.n, len(vectors)))
+            for r, (idx, val) in enumerate(vectors):
+                dense[idx, r] = val
+            rows = self.w_cols.dots_many(dense, first)
+            for k, c in enumerate(part):
+                new = rows[done[c] - first:, 2 * k:2 * k + 2]
+                have = self._coupling.get(c)
+                self._coupling[c] = new if have is None else np.concatenate([have, new])
+        return [self._coupling.get(c, np.empty((0, 2))) for c in contacts]
 
     def retain_coupling(self, contacts):
         """Keep the stored P rows of ``contacts`` only (the active set at a commit)."""

@@ -22,6 +22,9 @@ RESIDUAL_MAX = 1e-6
 #: stay small against the assembled matrix.
 ASSEMBLY_CHUNK = 65_536
 
+#: Contacts whose sparse factors share one solve: their paths' common columns are read once.
+BATCH = 8
+
 
 def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
     """K(damage) on the free dofs (CSC, n x n; ``reduced`` maps a full dof to its free one,
@@ -121,13 +124,23 @@ class Reference:
         """(Vn, Vs, Wn, Ws) of contact c, computed once."""
         got = self._split.get(c)
         if got is None:
-            dofs, bn, bs = self.rows([c])
-            keep = bn[0] != 0.0
-            keep |= bs[0] != 0.0
-            (vn, wn), (vs, ws) = self.k0.split(dofs[0][keep],
-                                               np.column_stack([bn[0][keep], bs[0][keep]]))
-            got = self._split[c] = (vn, vs, wn, ws)
+            self.prefetch([c])
+            got = self._split[c]
         return got
+
+    def prefetch(self, contacts):
+        """Compute the factors of those of ``contacts`` not yet known, ``BATCH`` contacts to
+        a sparse solve (``SparseFactor.split_many``)."""
+        new = [c for c in dict.fromkeys(contacts) if c not in self._split]
+        for start in range(0, len(new), BATCH):
+            part = new[start:start + BATCH]
+            dofs, bn, bs = self.rows(part)
+            pairs = []
+            for i in range(len(part)):
+                keep = (bn[i] != 0.0) | (bs[i] != 0.0)
+                pairs.append((dofs[i][keep], np.column_stack([bn[i][keep], bs[i][keep]])))
+            for c, ((vn, wn), (vs, ws)) in zip(part, self.k0.split_many(pairs)):
+                self._split[c] = (vn, vs, wn, ws)
 
     def vectors(self, contacts):
         """The V factors (n, s) of ``contacts``, in order."""
