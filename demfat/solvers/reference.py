@@ -28,17 +28,26 @@ BATCH = 8
 
 def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
     """K(damage) on the free dofs (CSC, n x n; ``reduced`` maps a full dof to its free one,
-    n for a constrained one), summed chunk by chunk of contacts so that the triplets never
-    exist for all contacts at once."""
-    k = sp.csc_matrix((n, n))
+    n for a constrained one). The triplets are made chunk by chunk of contacts (the 6 x 6
+    blocks' temporaries stay small), kept with int32 indices and without their exact zeros
+    (the broken contacts'), and summed in one conversion."""
+    total = 36 * packing.n_contacts
+    rows_all, cols_all = np.empty(total, np.int32), np.empty(total, np.int32)
+    vals_all = np.empty(total)
+    size = 0
     for start in range(0, packing.n_contacts, ASSEMBLY_CHUNK):
         part = slice(start, start + ASSEMBLY_CHUNK)
         rows, cols, vals = stiffness_triplets(packing.contacts[part], packing.normals[part],
                                               packing.arms[part], packing.radii, kn[part],
                                               ks[part], damage[part])
         rows, cols = reduced[rows], reduced[cols]
-        keep = (rows < n) & (cols < n)  # constrained dofs map to n
-        k = k + sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
+        keep = np.flatnonzero((rows < n) & (cols < n) & (vals != 0.0))  # constrained: n
+        end = size + len(keep)
+        rows_all[size:end], cols_all[size:end], vals_all[size:end] = \
+            rows[keep], cols[keep], vals[keep]
+        size = end
+    k = sp.csc_matrix((vals_all[:size], (rows_all[:size], cols_all[:size])), shape=(n, n))
+    k.eliminate_zeros()  # entries whose contributions cancel
     return k
 
 
