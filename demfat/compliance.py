@@ -41,6 +41,7 @@ def break_sequence(solver, specimen, paths, a_start=None) -> ComplianceCurve:
                         n_tips)
     edges = a[:, None] + np.concatenate([np.zeros((n_tips, 1)), np.cumsum(ell, 1)], 1)
     dbar = [solver.delta_bar()]
+    solver.expect(paths.T.ravel())
     for j in range(n_steps):
         solver.set_damage(paths[:, j], 1.0)
         solver.commit()

@@ -43,6 +43,7 @@ def ordered_curve(solver, specimen, order):
     """G (J/m^2) of each bond of ``order`` broken one at a time under the constant load, and
     delta_bar (m) before the first break and after each."""
     dbar = [solver.delta_bar()]
+    solver.expect(np.array([b.contact for b in order], np.int64))
     for b in order:
         solver.set_damage(np.array([b.contact]), 1.0)
         solver.commit()

@@ -36,6 +36,10 @@ class Solver(Protocol):
     def displacement(self) -> np.ndarray:
         """(n_particles, 3) u_x, u_y (m), theta (rad)."""
 
+    def expect(self, contacts: np.ndarray) -> None:
+        """A hint: the given contacts will change one after another (the implicit solver
+        computes their sparse factors together); nothing else changes."""
+
     def take_sweeps(self) -> int:
         """Iterations spent since the last call (explicit sweeps; 0 for a direct solver)."""
 

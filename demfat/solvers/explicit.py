@@ -180,6 +180,9 @@ class ExplicitSolver:
         return dict(sweeps_total=self.sweeps_total, solves=self.solves, dt=self.dt,
                     last_ratio=self.last_ratio)
 
+    def expect(self, contacts):
+        """Nothing to prepare: each change is a relaxation."""
+
     def take_sweeps(self):
         """Sweeps since the last call (for the fatigue history)."""
         value = self.sweeps_total - self._taken

@@ -135,6 +135,10 @@ class ImplicitSolver:
         self._active.forget()
         self._field.forget()
 
+    def expect(self, contacts):
+        """The sparse factors of ``contacts``, computed together (``Reference.prefetch``)."""
+        self._ref.prefetch(np.asarray(contacts, np.int64).tolist())
+
     def take_sweeps(self):
         """No iterations: a direct solver."""
         return 0
