@@ -255,7 +255,8 @@ class SparseFactor:
             own = self._own(idx, self._perm_r[d])
             vj = v[own, 2 * j:2 * j + 2]
             if self._symmetric:
-                vi, wi, wj = idx[own], idx[own], vj / self._udiag[idx[own], None]
+                vi = wi = idx[own]  # one index array for V and W
+                wj = vj / self._udiag[vi, None]
             else:
                 own_w = self._own(idx_w, self._perm_c[d])
                 vi, wi, wj = idx[own], idx_w[own_w], w[own_w, 2 * j:2 * j + 2]

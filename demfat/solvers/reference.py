@@ -24,6 +24,10 @@ ASSEMBLY_CHUNK = 65_536
 
 #: Contacts whose sparse factors share one solve: their paths' common columns are read once.
 BATCH = 8
+#: Contacts whose sparse factors are kept (the tips, the candidates of the last tip moves):
+#: the least recently used beyond these are dropped, and computed again if asked for. The
+#: base keeps its own copy of its contacts' factors (``low_rank.Base``).
+FACTORS_KEPT = 256
 
 
 def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
@@ -130,11 +134,12 @@ class Reference:
         return v
 
     def factors(self, c):
-        """(Vn, Vs, Wn, Ws) of contact c, computed once."""
-        got = self._split.get(c)
+        """(Vn, Vs, Wn, Ws) of contact c, computed once while kept (``FACTORS_KEPT``)."""
+        got = self._split.pop(c, None)
         if got is None:
             self.prefetch([c])
-            got = self._split[c]
+            got = self._split.pop(c)
+        self._split[c] = got  # the most recently used last
         return got
 
     def prefetch(self, contacts):
@@ -150,6 +155,8 @@ class Reference:
                 pairs.append((dofs[i][keep], np.column_stack([bn[i][keep], bs[i][keep]])))
             for c, ((vn, wn), (vs, ws)) in zip(part, self.k0.split_many(pairs)):
                 self._split[c] = (vn, vs, wn, ws)
+        for c in list(self._split)[:max(0, len(self._split) - max(FACTORS_KEPT, len(new)))]:
+            del self._split[c]  # the least recently used
 
     def vectors(self, contacts):
         """The V factors (n, s) of ``contacts``, in order."""
