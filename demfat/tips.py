@@ -120,7 +120,7 @@ class TipState:
         """(F, delta, k0) of every tip contact (Eq. 1-7) at the solver's equilibrium, with the
         tips' damage ``damage`` (default: the current D)."""
         t = self.tips
-        dn, ds = solver.contact_displacements(t)
+        dn, ds = solver.tip_displacements(t)
         damage = self.D if damage is None else damage
         c = np.ascontiguousarray  # one array layout: tip_state compiled once
         return tip_state(c(dn), c(ds), self.sp.kn[t], self.sp.ks[t], c(damage, float))

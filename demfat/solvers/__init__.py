@@ -26,6 +26,10 @@ class Solver(Protocol):
     def contact_displacements(self, contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """delta_n, delta_s (m) of the given contacts."""
 
+    def tip_displacements(self, contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``contact_displacements`` of the crack tips, asked for at every step (a solver may
+        keep them ready)."""
+
     def break_energy(self, contacts: np.ndarray) -> np.ndarray:
         """Energy (J) the specimen would release under its constant load if each of the given
         intact contacts broke alone, the damage committed (the next-tip rule by energy)."""

@@ -129,6 +129,10 @@ class ExplicitSolver:
         return contact_displacements(self._u, pk.contacts, pk.normals, pk.arms,
                                      np.atleast_1d(np.asarray(contacts, np.int64)))
 
+    def tip_displacements(self, contacts):
+        """``contact_displacements``: nothing to keep ready."""
+        return self.contact_displacements(contacts)
+
     def break_energy(self, contacts):
         """Energy (J) the specimen would release under its constant load if each of
         ``contacts`` broke alone (``trial_breaks``)."""

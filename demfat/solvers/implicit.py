@@ -174,10 +174,24 @@ class ImplicitSolver:
         x = self._field.at(dofs.ravel(), self._d).reshape(dofs.shape)
         return (bn * x).sum(1), (bs * x).sum(1)
 
+    def tip_displacements(self, contacts):
+        """``contact_displacements`` of the tips: made the active set where they hold every
+        active contact (some at their committed damage, w = 0), so that they come from the
+        capacitance system, not a back-substitution over all their paths (the field is the
+        same whatever the active set)."""
+        contacts = np.atleast_1d(np.asarray(contacts, np.int64))
+        new = contacts.tolist()
+        active = self._active.contacts
+        if (len(active) < len(new) and len(set(new)) == len(new)
+                and set(active) <= set(new)):
+            self._active.reset(dict.fromkeys(new))
+            self._active.forget()
+        return self.contact_displacements(contacts)
+
     def break_energy(self, contacts):
         """Energy (J) the specimen would release under its constant load if each of
         ``contacts`` broke alone (``demfat.solvers.breaks``); needs the damage committed."""
-        if self._active.contacts:
+        if any(self._d[c] != self._base.damage[c] for c in self._active.contacts):
             raise RuntimeError("break_energy needs every damage change committed")
         contacts = np.atleast_1d(np.asarray(contacts, np.int64))
         dn, ds = self.contact_displacements(contacts)
