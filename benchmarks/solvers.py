@@ -1,7 +1,8 @@
 """Implicit against explicit solver on the paper's plate: throughput of the explicit kernels,
 one equilibrium from rest and a 20-step fatigue run. Prints sweeps, contact-updates per
-second, the second thread's gain, sweeps from rest with each damping, the explicit / implicit
-time ratio (numba caches are warmed first), and the rate on the same plate with its particles
+second, the second thread's gain, sweeps from rest with each damping, the sweeps per fatigue
+step against those of the same run's equilibrium from rest (at the fatigue tolerance), the
+explicit / implicit time ratio (numba caches are warmed first), and the rate on the same plate with its particles
 shuffled, with its centres jittered and on the random packing of cases/plate_random_d1.toml
 (irregular packings, ordered by the solver along a Hilbert curve) against the square
 lattice's.
@@ -154,13 +155,14 @@ def main():
                   f"{spec.packing.n_contacts:9d}", flush=True)
         print(f"load average {os.getloadavg()[0]:.2f} (1 min)\n")
     print(f"{'d mm':>5} {'solver':<22} {'equil. s':>9} {'sweeps':>9} {'Mupd/s':>8} "
-          f"{'fatigue s':>11} {'steps':>6} {'sweeps/step':>12} {'expl/impl':>10}")
+          f"{'fatigue s':>11} {'steps':>6} {'sweeps/step':>12} {'from rest':>10} "
+          f"{'expl/impl':>10}")
     for d in args.diameters:
         sp = _plate(d)
         _, t_imp = equilibrium(sp, ImplicitSolver.for_specimen)
         _, f_imp, n_imp, _ = fatigue(sp, ImplicitSolver.for_specimen)
         print(f"{d:5g} {'implicit':<22} {t_imp:9.3f} {'-':>9} {'-':>8} {f_imp:11.3f} "
-              f"{n_imp:6d} {'-':>12} {1:10.1f}")
+              f"{n_imp:6d} {'-':>12} {'-':>10} {1:10.1f}")
         from_rest = {}
         for damping in args.dampings:
             for threads in args.threads:
@@ -180,7 +182,8 @@ def main():
                 solver_f, f_exp, steps, cold = fatigue(sp, make_f)
                 per_step = (solver_f.sweeps_total - cold) / max(solver_f.solves - 1, 1)
                 print(f"{d:5g} {label:<22} {t_exp:9.3f} {solver.last_sweeps:9d} {rate:8.1f} "
-                      f"{f_exp:11.3f} {steps:6d} {per_step:12.0f} {f_exp / f_imp:10.1f}",
+                      f"{f_exp:11.3f} {steps:6d} {per_step:12.0f} {cold:10d} "
+                      f"{f_exp / f_imp:10.1f}",
                       flush=True)
         if {"local", "viscous"} <= from_rest.keys():
             print(f"{d:5g} sweeps from rest: viscous 0.141 / local 0.7 = "

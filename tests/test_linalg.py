@@ -402,3 +402,36 @@ def test_batched_couplings_are_each_contacts_own(plate_factory):
             fresh[:, j] = base.w_cols.dots(ref.k0.scatter(v))
             ref.k0.clear(v)
         assert np.array_equal(rows, fresh)
+
+
+def test_tip_displacements_from_the_capacitance_system_equal_the_field(plate_factory,
+                                                                       monkeypatch):
+    """After a commit, with one of four tips changed, ``tip_displacements`` makes all four
+    the active set (three at their committed damage, w = 0) and gives their openings as the
+    back-substitution of a second solver does, to round-off (measured 3.2e-16 of the largest);
+    the energies of a next-tip search stay available."""
+    sp_ = plate_factory(4e-3)
+    line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
+    tips = np.array([line[0, 3], line[1, 3], line[0, 5], line[1, 5]])
+    solvers = [ImplicitSolver.for_specimen(sp_) for _ in range(2)]
+    for solver in solvers:
+        solver.set_damage(tips, [0.3, 0.6, 0.0, 0.0])
+        solver.commit()
+        solver.set_damage(tips[2:3], 0.2)
+    solvers[0].contact_displacements(tips)  # through the field, one tip active
+
+    def no_back_substitution(*args):
+        raise AssertionError("tip_displacements went through the field")
+
+    monkeypatch.setattr(solvers[0]._field, "at", no_back_substitution)
+    got = solvers[0].tip_displacements(tips)
+    assert list(solvers[0]._active.contacts) == tips.tolist()
+    dofs, bn, bs = solvers[1]._ref.rows(tips)
+    x = solvers[1]._field.at(dofs.ravel(), solvers[1]._d).reshape(dofs.shape)
+    want = (bn * x).sum(1), (bs * x).sum(1)
+    scale = np.abs(want[0]).max()
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=0, atol=9.5e-16 * scale)
+    monkeypatch.undo()
+    solvers[0].set_damage(tips[2:3], 0.0)
+    assert np.isfinite(solvers[0].break_energy(line[0, 8:10])).all()
