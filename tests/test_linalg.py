@@ -378,7 +378,7 @@ def test_batched_split_is_each_contacts_own_bit_for_bit(plate_factory, monkeypat
         for (va, wa), (vb, wb) in zip(alone, got):
             for x, y in ((va, vb), (wa, wb)):
                 assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1])
-    assert not factor._mark.any() and not factor._work.any()
+    assert not factor._mark.any() and not factor._work.any() and not factor._many.any()
 
 
 def test_batched_couplings_are_each_contacts_own(plate_factory):

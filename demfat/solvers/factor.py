@@ -165,6 +165,7 @@ class SparseFactor:
         del ordered, order
         self._ut = None
         self._work = np.zeros(n)
+        self._many = np.zeros(0)  # ``scratch``
         self._mark = np.zeros(n, np.bool_)
         self._stack = np.empty(n, np.int32)  # the reach: indices of V and W
 
@@ -239,7 +240,7 @@ class SparseFactor:
         coef = np.zeros((len(dofs), 2 * len(pairs)))
         for j, (d, c) in enumerate(pairs):
             coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
-        work = np.zeros((len(self._work), coef.shape[1]))
+        work = self.scratch(coef.shape[1])
         idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._parent,
                                          self._perm_r[dofs], coef, work, self._mark,
                                          self._stack)
@@ -262,6 +263,17 @@ class SparseFactor:
                 vi, wi, wj = idx[own], idx_w[own_w], w[own_w, 2 * j:2 * j + 2]
             out.append([((vi, vj[:, r].copy()), (wi, wj[:, r].copy())) for r in range(2)])
         return out
+
+    def scratch(self, m):
+        """A zero (n, m) array, on a buffer the factor keeps up to ``SCRATCH_KEPT`` bytes (the
+        solves that use it leave it zero again): at 64,000 particles an allocation per solve
+        costs as much as the solve, at a million the kept pages would cost memory."""
+        n = len(self._work)
+        if 8 * n * m > SCRATCH_KEPT:
+            return np.zeros((n, m))
+        if len(self._many) < n * m:
+            self._many = np.zeros(n * m)
+        return self._many[:n * m].reshape(n, m)
 
     def _own(self, union, rows):
         """Positions in the sorted ``union`` of the reach of ``rows`` alone."""
@@ -309,6 +321,9 @@ class SparseFactor:
     def clear(self, vector):
         self._work[vector[0]] = 0.0
 
+
+#: Bytes of the zero buffer a factor keeps for batched solves (``SparseFactor.scratch``).
+SCRATCH_KEPT = 64 << 20
 
 #: Below this many particles minimum degree alone is cheaper than ordering twice.
 DISSECTION_MIN = 50_000

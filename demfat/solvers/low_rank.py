@@ -116,10 +116,12 @@ class Base:
             part = todo[start:start + BATCH]
             first = min(done[c] for c in part)
             vectors = [v for c in part for v in self._ref.factors(c)[:2]]
-            dense = np.zeros((self._ref.n, len(vectors)))
+            dense = self._ref.k0.scratch(len(vectors))
             for r, (idx, val) in enumerate(vectors):
                 dense[idx, r] = val
             rows = self.w_cols.dots_many(dense, first)
+            for r, (idx, _) in enumerate(vectors):
+                dense[idx, r] = 0.0
             for k, c in enumerate(part):
                 new = rows[done[c] - first:, 2 * k:2 * k + 2]
                 have = self._coupling.get(c)
