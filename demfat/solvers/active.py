@@ -44,6 +44,15 @@ class ActiveUpdate:
                 del self.contacts[c]
                 self._prepared = False
 
+    def extend_to(self, contacts):
+        """Make the distinct ``contacts`` the active set where they hold every active contact
+        (the tips, some at their committed damage: w = 0 for those); the field is the same
+        whatever the active set."""
+        if (len(self.contacts) < len(contacts) == len(set(contacts))
+                and set(self.contacts) <= set(contacts)):
+            self.reset(dict.fromkeys(contacts))
+            self.forget()
+
     def forget(self):
         """Forget the update solved at the previous damage."""
         self._solved = None

@@ -204,26 +204,8 @@ class SparseFactor:
         return len(self._l[1])
 
     def solve(self, b):
-        """K0^-1 b for b of shape (n,) or (n, m). Until the factor is rewritten as L (the
-        first restricted solve) on CHOLMOD's supernodes: dense blocks, BLAS."""
-        if self.lu is not None:
-            return self.lu.solve(b)
-        if isinstance(self._cholmod, DirectFactor) and self._lower is None:
-            return self._cholmod.solve(b)
-        if self._lower is None:
-            from cvxopt import cholmod, matrix
-
-            x = matrix(np.asarray(b, float).reshape(len(b), -1))
-            cholmod.solve(self._cholmod, x)
-            return np.asarray(x).reshape(b.shape)
-        y = np.zeros(b.shape)
-        y[self._perm_r] = b
-        y = np.ascontiguousarray(y.reshape(len(y), -1).T)
-        for col in y:
-            unit_lower_solve(*self._l, col)
-            col /= self._udiag
-            unit_lower_transpose_solve(*self._l, col)
-        return y.T[self._perm_c].reshape(b.shape)
+        """K0^-1 b for b of shape (n,) or (n, m) (``full_solve``)."""
+        return full_solve(self, b)
 
     def split(self, dofs, coef):
         """Sparse factors of two local vectors u_r (``coef[:, r]`` at reduced ``dofs``, the same
@@ -232,37 +214,8 @@ class SparseFactor:
         return self.split_many([(dofs, coef)])[0]
 
     def split_many(self, pairs):
-        """``split`` of several pairs (dofs, coef) in one sparse solve: the reach of their
-        union is walked once, so the columns every path shares (the top separators', dense,
-        most of the work) are read once for all. Each pair keeps its own reach; its values
-        are those ``split`` gives alone, bit for bit (the other pairs' columns add zeros)."""
-        dofs = np.unique(np.concatenate([d for d, _ in pairs]))
-        coef = np.zeros((len(dofs), 2 * len(pairs)))
-        for j, (d, c) in enumerate(pairs):
-            coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
-        work = self.scratch(coef.shape[1])
-        idx, v = sparse_triangular_solve(*self._l, self._udiag, True, self._parent,
-                                         self._perm_r[dofs], coef, work, self._mark,
-                                         self._stack)
-        if not self._symmetric:
-            if self._ut is None:
-                ut = self.lu.U.tocsr()  # the CSC arrays of U^T
-                self._ut = (ut.indptr, ut.indices, ut.data)
-            idx_w, w = sparse_triangular_solve(*self._ut, self._udiag, False, self._parent,
-                                               self._perm_c[dofs], coef, work, self._mark,
-                                               self._stack)
-        out = []
-        for j, (d, _) in enumerate(pairs):
-            own = self._own(idx, self._perm_r[d])
-            vj = v[own, 2 * j:2 * j + 2]
-            if self._symmetric:
-                vi = wi = idx[own]  # one index array for V and W
-                wj = vj / self._udiag[vi, None]
-            else:
-                own_w = self._own(idx_w, self._perm_c[d])
-                vi, wi, wj = idx[own], idx_w[own_w], w[own_w, 2 * j:2 * j + 2]
-            out.append([((vi, vj[:, r].copy()), (wi, wj[:, r].copy())) for r in range(2)])
-        return out
+        """``split`` of several pairs (dofs, coef) in one sparse solve (``split_together``)."""
+        return split_together(self, pairs)
 
     def scratch(self, m):
         """A zero (n, m) array, on a buffer the factor keeps up to ``SCRATCH_KEPT`` bytes (the
@@ -274,12 +227,6 @@ class SparseFactor:
         if len(self._many) < n * m:
             self._many = np.zeros(n * m)
         return self._many[:n * m].reshape(n, m)
-
-    def _own(self, union, rows):
-        """Positions in the sorted ``union`` of the reach of ``rows`` alone."""
-        own = reach(self._parent, rows, self._mark, self._stack)
-        self._mark[own] = False
-        return np.searchsorted(union, own)
 
     def _forward(self, vectors, coefficients, packed=None):
         """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted): the
@@ -320,6 +267,70 @@ class SparseFactor:
 
     def clear(self, vector):
         self._work[vector[0]] = 0.0
+
+
+def full_solve(factor, b):
+    """K0^-1 b for b of shape (n,) or (n, m). Until the factor is rewritten as L (the first
+    restricted solve) on CHOLMOD's supernodes: dense blocks, BLAS."""
+    f = factor
+    if f.lu is not None:
+        return f.lu.solve(b)
+    if isinstance(f._cholmod, DirectFactor) and f._lower is None:
+        return f._cholmod.solve(b)
+    if f._lower is None:
+        from cvxopt import cholmod, matrix
+
+        x = matrix(np.asarray(b, float).reshape(len(b), -1))
+        cholmod.solve(f._cholmod, x)
+        return np.asarray(x).reshape(b.shape)
+    y = np.zeros(b.shape)
+    y[f._perm_r] = b
+    y = np.ascontiguousarray(y.reshape(len(y), -1).T)
+    for col in y:
+        unit_lower_solve(*f._l, col)
+        col /= f._udiag
+        unit_lower_transpose_solve(*f._l, col)
+    return y.T[f._perm_c].reshape(b.shape)
+
+
+def split_together(factor, pairs):
+    """``SparseFactor.split`` of several pairs (dofs, coef) in one sparse solve: the reach of
+    their union is walked once, so the columns every path shares (the top separators',
+    dense, most of the work) are read once for all. Each pair keeps its own reach; its values
+    are those ``split`` gives alone, bit for bit (the other pairs' columns add zeros)."""
+    f = factor
+    dofs = np.unique(np.concatenate([d for d, _ in pairs]))
+    coef = np.zeros((len(dofs), 2 * len(pairs)))
+    for j, (d, c) in enumerate(pairs):
+        coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
+    work = f.scratch(coef.shape[1])
+    idx, v = sparse_triangular_solve(*f._l, f._udiag, True, f._parent, f._perm_r[dofs], coef,
+                                     work, f._mark, f._stack)
+    if not f._symmetric:
+        if f._ut is None:
+            ut = f.lu.U.tocsr()  # the CSC arrays of U^T
+            f._ut = (ut.indptr, ut.indices, ut.data)
+        idx_w, w = sparse_triangular_solve(*f._ut, f._udiag, False, f._parent,
+                                           f._perm_c[dofs], coef, work, f._mark, f._stack)
+    out = []
+    for j, (d, _) in enumerate(pairs):
+        own = _own(f, idx, f._perm_r[d])
+        vj = v[own, 2 * j:2 * j + 2]
+        if f._symmetric:
+            vi = wi = idx[own]  # one index array for V and W
+            wj = vj / f._udiag[vi, None]
+        else:
+            own_w = _own(f, idx_w, f._perm_c[d])
+            vi, wi, wj = idx[own], idx_w[own_w], w[own_w, 2 * j:2 * j + 2]
+        out.append([((vi, vj[:, r].copy()), (wi, wj[:, r].copy())) for r in range(2)])
+    return out
+
+
+def _own(factor, union, rows):
+    """Positions in the sorted ``union`` of the reach of ``rows`` alone."""
+    own = reach(factor._parent, rows, factor._mark, factor._stack)
+    factor._mark[own] = False
+    return np.searchsorted(union, own)
 
 
 #: Bytes of the zero buffer a factor keeps for batched solves (``SparseFactor.scratch``).

@@ -148,19 +148,9 @@ class ImplicitSolver:
 
     def tip_system(self, contacts):
         """The update of ``contacts`` (the crack tips) on the base as plain arrays, for a
-        compiled loop that changes only them: (G_a, y_a, g^T K_b^-1 U_a, g^T x_b, D_b of the
-        contacts). With w = (D - D_b)(k_n, k_s) and z = (I - G_a diag(w))^-1 y_a the contacts'
-        (delta_n, delta_s) are z and delta_bar = g^T x_b + (g^T K_b^-1 U_a)(w z). None if
-        other contacts have changed since the last commit."""
-        contacts = np.asarray(contacts, np.int64)
-        active = self._active
-        if not set(active.contacts) <= set(contacts.tolist()):
-            return None
-        if list(active.contacts) != contacts.tolist():
-            active.reset(dict.fromkeys(contacts.tolist()))  # in the tips' order
-            self._state_changed()
-        active.state(self._d)
-        return active.ga, active.ya, active.gza, self._base.gxb, self._base.damage[contacts]
+        compiled loop that changes only them (``tip_arrays``); None if other contacts have
+        changed since the last commit."""
+        return tip_arrays(self, np.asarray(contacts, np.int64))
 
     def contact_displacements(self, contacts):
         if not (isinstance(contacts, np.ndarray) and contacts.dtype == np.int64):
@@ -175,29 +165,17 @@ class ImplicitSolver:
         return (bn * x).sum(1), (bs * x).sum(1)
 
     def tip_displacements(self, contacts):
-        """``contact_displacements`` of the tips: made the active set where they hold every
-        active contact (some at their committed damage, w = 0), so that they come from the
-        capacitance system, not a back-substitution over all their paths (the field is the
-        same whatever the active set)."""
+        """``contact_displacements`` of the tips, made the active set first
+        (``ActiveUpdate.extend_to``): from the capacitance system, not a back-substitution
+        over all their paths."""
         contacts = np.atleast_1d(np.asarray(contacts, np.int64))
-        new = contacts.tolist()
-        active = self._active.contacts
-        if (len(active) < len(new) and len(set(new)) == len(new)
-                and set(active) <= set(new)):
-            self._active.reset(dict.fromkeys(new))
-            self._active.forget()
+        self._active.extend_to(contacts.tolist())
         return self.contact_displacements(contacts)
 
     def break_energy(self, contacts):
         """Energy (J) the specimen would release under its constant load if each of
         ``contacts`` broke alone (``demfat.solvers.breaks``); needs the damage committed."""
-        if any(self._d[c] != self._base.damage[c] for c in self._active.contacts):
-            raise RuntimeError("break_energy needs every damage change committed")
-        contacts = np.atleast_1d(np.asarray(contacts, np.int64))
-        dn, ds = self.contact_displacements(contacts)
-        flex = flexibilities(self._ref, self._base, contacts.tolist())
-        return released_energies(flex, dn, ds, self._kn[contacts], self._ks[contacts],
-                                 self._d[contacts])
+        return _break_energies(self, np.atleast_1d(np.asarray(contacts, np.int64)))
 
     def delta_bar(self):
         ids, w, z = self._active.state(self._d)
@@ -214,6 +192,32 @@ class ImplicitSolver:
     def reactions(self):
         """Support reactions at the constrained dofs (``support_reactions``)."""
         return support_reactions(self)
+
+
+def tip_arrays(solver, contacts):
+    """(G_a, y_a, g^T K_b^-1 U_a, g^T x_b, D_b of the contacts) of the tips ``contacts`` made
+    the active set, in their order. With w = (D - D_b)(k_n, k_s) and
+    z = (I - G_a diag(w))^-1 y_a the contacts' (delta_n, delta_s) are z and
+    delta_bar = g^T x_b + (g^T K_b^-1 U_a)(w z). None if other contacts are active."""
+    active = solver._active
+    if not set(active.contacts) <= set(contacts.tolist()):
+        return None
+    if list(active.contacts) != contacts.tolist():
+        active.reset(dict.fromkeys(contacts.tolist()))  # in the tips' order
+        solver._state_changed()
+    active.state(solver._d)
+    return active.ga, active.ya, active.gza, solver._base.gxb, solver._base.damage[contacts]
+
+
+def _break_energies(solver, contacts):
+    """``ImplicitSolver.break_energy``: the flexibilities on the committed base (active
+    contacts, if any, at their committed damage)."""
+    if any(solver._d[c] != solver._base.damage[c] for c in solver._active.contacts):
+        raise RuntimeError("break_energy needs every damage change committed")
+    dn, ds = solver.contact_displacements(contacts)
+    flex = flexibilities(solver._ref, solver._base, contacts.tolist())
+    return released_energies(flex, dn, ds, solver._kn[contacts], solver._ks[contacts],
+                             solver._d[contacts])
 
 
 def _positions(ids, contacts):
