@@ -87,6 +87,17 @@ MUTATIONS = (
         ("demfat/tipsearch.py",
          "        return energy / extension_length(self.packing, cand, np.asarray(direction, float))",
          "        return energy", 1),)),
+    Mutation("h1", "batched sparse factors: each contact given the union's reach and values, "
+                   "not its own", (
+        ("demfat/solvers/factor.py", "        own = _own(f, idx, f._perm_r[d])",
+         "        own = np.arange(len(idx))", 1),)),
+    Mutation("h2", "tips moving together: the second may take the contact the first just took", (
+        ("demfat/tipsearch.py", "                tips[k] = out[-1]", "                pass", 1),)),
+    Mutation("h3", "tip displacements: the active update of the old set kept after the tips "
+                   "become the active set", (
+        ("demfat/solvers/active.py",
+         "            self.reset(dict.fromkeys(contacts))\n            self.forget()",
+         "            self.reset(dict.fromkeys(contacts))", 1),)),
     Mutation("d3", "a bridge is the next tip however small its force (the share rule dropped)", (
         ("demfat/tipsearch.py", "BRIDGE_SHARE = 0.1", "BRIDGE_SHARE = 0.0", 1),)),
     Mutation("f", "consistent scheme: the crack extension past l_c (the landing bound dropped)", (

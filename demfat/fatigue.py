@@ -165,7 +165,7 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
     try:
         status, reason = "complete", loop.run(history, resume)
     except SingularStiffness as exc:  # the cracks have cut the specimen through
-        status, reason = "complete", f"final fracture: the specimen came apart ({exc})"
+        status, reason = "complete", _apart_reason(loop, exc)
     except SolverFailure as exc:
         status, reason = "failed", str(exc)
     except FinalFracture as exc:
@@ -350,6 +350,18 @@ def _parted_reason(loop, ends, exc):
         if event is not None:
             return f"{_event_reason(event)}, the specimen coming apart ({exc})"
     raise exc
+
+
+def _apart_reason(loop, exc):
+    """The stop reason when the stiffness becomes singular within a step (the tips' damage
+    rising together): a coalescence where the most damaged tip near another crack's broken
+    bonds (``CrackFronts.ligament``) holds the ligament that failed; final fracture else."""
+    t = loop.t
+    for k in np.argsort(-t.D, kind="stable"):
+        event = loop.fronts.ligament(int(k), int(t.tips[k]), t.n_cycles)
+        if event is not None:
+            return f"{_event_reason(event)}, the specimen coming apart ({exc})"
+    return f"final fracture: the specimen came apart ({exc})"
 
 
 def _fracture_reason(loop, exc):

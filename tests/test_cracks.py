@@ -354,3 +354,29 @@ def test_a_crack_initiated_at_an_edge_grows_into_the_plate(tmp_path):
     summary = run_case(case, out)
     assert summary.status == "complete" and "through" not in summary.stop_reason
     assert _position(out)[-1, 0, 0] > 0.012
+
+
+def test_specimen_coming_apart_within_a_step_beside_another_crack_is_a_coalescence():
+    """The stiffness turning singular within a step (no commit): a coalescence event for the
+    most damaged tip whose bond lies within the search radius of another crack's broken
+    bonds; with no such tip, final fracture."""
+    from demfat.crackfront import CrackFronts
+    from demfat.errors import SingularStiffness
+    from demfat.fatigue import _apart_reason
+    from demfat.tipsearch import TipSearch
+
+    sp, bond_at = _two_edge_cracks(0.012, 0.010)
+    exc = SingularStiffness("update determinant -2e-24")
+
+    def loop(contacts, damage):
+        tips = type("Tips", (), dict(tips=np.array(contacts), D=np.array(damage),
+                                     n_cycles=150.0))()
+        return type("Loop", (), dict(t=tips, fronts=CrackFronts(sp, TipSearch(sp))))()
+
+    near, far = bond_at(0.0105, 0.0105), bond_at(0.0045, 0.0035)
+    both = loop([far, near], [0.9, 0.6])  # the more damaged tip is far from crack 1
+    reason = _apart_reason(both, exc)
+    assert reason.startswith("coalescence: tip 1 (crack 1) met crack 0 at N = 150"), reason
+    assert "coming apart" in reason and both.fronts.events[0].tip == 1
+    assert _apart_reason(loop([far, bond_at(0.0155, 0.0145)], [0.9, 0.6]), exc) == \
+        f"final fracture: the specimen came apart ({exc})"
