@@ -13,6 +13,7 @@ end (interpolated on the segment crossing it). Reported per tip:
   toward the plane normal to the load; maximum tangential stress (Erdogan & Sih 1963,
   J. Basic Eng. 85:519-525, K_I = K_II) gives 53.1 degrees;
 - at 10 d: the angle between the chord P(7 d) -> P(10 d) and the plane normal to the load;
+- 10 to 20 d: the same for the chord P(10 d) -> P(20 d), the path after 10 d of growth;
 - dN/N: (N of the run - N of the compliance) / N of the compliance at the tip's last broken
   bond, and the median and largest |dN/N| over all bonds of the run.
 
@@ -95,15 +96,19 @@ def tip_paths(result, crack):
 
 
 def measure_tip(origin, e0, line, d):
-    """(kink, angle at 10 d) in degrees, NaN where the path is too short."""
-    p3, p7, p10 = (leaving(line, origin, r * d) for r in (3, 7, 10))
+    """(kink, angle at 10 d, angle after 10 d) in degrees, NaN where the path is too short."""
+    p3, p7, p10, p20 = (leaving(line, origin, r * d) for r in (3, 7, 10, 20))
     toward = -math.copysign(1.0, e0[0] * e0[1])  # rotation sense toward the x axis
     kink = toward * angle(e0, p3 - origin) if p3 is not None else math.nan
-    late = math.nan
-    if p7 is not None and p10 is not None:
-        c = p10 - p7
-        late = math.degrees(math.atan2(abs(c[1]), abs(c[0])))
-    return kink, late
+    return kink, _to_plane(p7, p10), _to_plane(p10, p20)
+
+
+def _to_plane(a, b):
+    """Angle (degrees) of the chord a -> b to the x axis, the plane normal to the load."""
+    if a is None or b is None:
+        return math.nan
+    c = b - a
+    return math.degrees(math.atan2(abs(c[1]), abs(c[0])))
 
 
 def compliance(result):
@@ -145,11 +150,13 @@ def run_seed(width, seed, folder, reuse=False):
 def report(rows, width):
     print(f"45-degree centre crack, a0 = 10 d, plate {width * 1e3:.0f} mm "
           f"({rows[0]['discs']} discs); MTS kink {abs(MTS_KINK):.1f} deg")
-    print("seed | kink tip 0, 1 (deg) | at 10 d tip 0, 1 (deg) | reach tip 0, 1 (d) | dN/N "
-          "last bond tip 0, 1 | |dN/N| median, largest (bonds) | N, a/b | run wall s | stop")
+    print("seed | kink tip 0, 1 (deg) | at 10 d tip 0, 1 (deg) | 10 to 20 d tip 0, 1 (deg) | "
+          "reach tip 0, 1 (d) | dN/N last bond tip 0, 1 | |dN/N| median, largest (bonds) | "
+          "N, a/b | run wall s | stop")
     for r in rows:
-        (k0, l0, e0), (k1, l1, e1) = r["tips"]
-        print(f"{r['seed']} | {k0:.1f}, {k1:.1f} | {l0:.1f}, {l1:.1f} | {e0:.1f}, {e1:.1f} | "
+        (k0, l0, f0, e0), (k1, l1, f1, e1) = r["tips"]
+        print(f"{r['seed']} | {k0:.1f}, {k1:.1f} | {l0:.1f}, {l1:.1f} | {f0:.1f}, {f1:.1f} | "
+              f"{e0:.1f}, {e1:.1f} | "
               f"{100 * r['last'][0]:+.2f} %, {100 * r['last'][1]:+.2f} % | "
               f"{100 * r['median']:.2f} %, {100 * r['largest']:.0f} % ({r['bonds']}) | "
               f"{r['n']:.0f}, {r['a_rel']:.3f} | {r['wall']:.0f} | {r['reason'][:70]}")
