@@ -18,8 +18,8 @@ from demfat.solvers.factor import SparseFactor, nested_dissection
 #: Relative residual of the first solve above which K0 is taken as singular.
 RESIDUAL_MAX = 1e-6
 
-#: Contacts assembled at a time: the triplets (36 per contact, 24 bytes each) of one chunk
-#: stay small against the assembled matrix.
+#: Contacts whose triplets are made at a time: the 6 x 6 blocks and int64 indices of one
+#: chunk stay small; the kept triplets take 16 bytes each (int32 indices).
 ASSEMBLY_CHUNK = 65_536
 
 #: Contacts whose sparse factors share one solve: their paths' common columns are read once.
