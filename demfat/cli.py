@@ -249,7 +249,11 @@ def compare_compliance_cmd(results: list[Path] = _RESULTS,
     from demfat.compare import compare_compliance
     from demfat.report import comparison_table, g_table_text, to_json
 
-    out = _guard(lambda: [compare_compliance(r) for r in _open_all(results)])
+    def checked(result):
+        with _BreakProgress(result.name) as progress:
+            return compare_compliance(result, on_break=progress)
+
+    out = _guard(lambda: [checked(r) for r in _open_all(results)])
     if as_json:
         typer.echo(to_json([dict(dem_vs_compliance=dem.as_dict(),
                                  compliance_vs_theory=disc.as_dict(),
@@ -379,6 +383,34 @@ def reproduce(target: str = typer.Argument(..., help="plate (Sec. 4.1), beam (Se
     report = _guard(lambda: targets[target](out_dir, jobs,
                                             log=lambda m: typer.echo(m, err=True)))
     typer.echo(str(report))
+
+
+class _BreakProgress:
+    """A transient rich progress bar on stderr, shown on a terminal only: the bonds a
+    compliance check has broken again, of all."""
+
+    def __init__(self, name):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+        console = Console(stderr=True)
+        self.bar = Progress(TextColumn(f"{name}: breaking the path again"), BarColumn(),
+                            MofNCompleteColumn(), console=console, transient=True,
+                            disable=not console.is_terminal)
+        self.task = None
+
+    def __call__(self, done, total):
+        if self.task is None:
+            self.bar.start()
+            self.task = self.bar.add_task("bonds", total=total)
+        self.bar.update(self.task, completed=done)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.task is not None:
+            self.bar.stop()
 
 
 class _RunsProgress:

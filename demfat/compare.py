@@ -289,8 +289,9 @@ def contact_cycles(g, length, modulus, c, m, k_ref):
     return np.concatenate([[0.0], np.cumsum(np.asarray(length, float) / rate)])
 
 
-def compliance_curve(result: Result) -> ComplianceCurve:
-    """Break the run's recorded crack path contact by contact; G and the Paris integral."""
+def compliance_curve(result: Result, on_break=None) -> ComplianceCurve:
+    """Break the run's recorded crack path contact by contact; G and the Paris integral
+    (``on_break(done, total)`` after each break)."""
     from demfat.simulation import build_specimen
     from demfat.solvers import make_solver
 
@@ -303,7 +304,7 @@ def compliance_curve(result: Result) -> ComplianceCurve:
                          "nothing to compare with the compliance")
     paths = np.array([p[:n] for p in paths])
     solver = make_solver(case.solver.kind, specimen)
-    curve = break_sequence(solver, specimen, paths)
+    curve = break_sequence(solver, specimen, paths, on_break=on_break)
     b = specimen.ref_length
     pa, e = case.paris, case.material.E
     # Paris law (Eq. 16) over the lattice: while contact j breaks its G is constant (the
@@ -355,15 +356,16 @@ def tips_in_step(history) -> bool:
     return bool(np.all(moved.all(axis=1) == moved.any(axis=1)))
 
 
-def compare_compliance(result: Result, write=True):
+def compare_compliance(result: Result, write=True, on_break=None):
     """DEM against the compliance prediction, and the compliance against the theory. A run
     with [[crack]] cracks, or whose tips moved at different N (a random packing), is checked
-    bond by bond in the order it broke them (``demfat.pathcompliance``)."""
+    bond by bond in the order it broke them (``demfat.pathcompliance``). ``on_break(done,
+    total)`` is called after each break (progress)."""
     if result_case(result).cracks or not tips_in_step(result.history):
         from demfat.pathcompliance import compare_ordered
 
-        return compare_ordered(result, write)
-    cc = compliance_curve(result)
+        return compare_ordered(result, write, on_break)
+    cc = compliance_curve(result, on_break)
     th = theory_curve(result)
     ref = _ref_name(result)
     dem = Comparison(result.name, str(result.path), "compliance", ref_name=ref)

@@ -27,11 +27,12 @@ class ComplianceCurve:
     length: np.ndarray  #: l_c of each broken contact (mean of the tips), m
 
 
-def break_sequence(solver, specimen, paths, a_start=None) -> ComplianceCurve:
+def break_sequence(solver, specimen, paths, a_start=None, on_break=None) -> ComplianceCurve:
     """Break contacts ``paths[tip][j]`` for j = 0, 1, ..., all tips together, with exact solves.
 
     ``a_start`` is the crack length of each tip before the first break (default the
-    specimen's a0); crack lengths are means of the tips.
+    specimen's a0); crack lengths are means of the tips. ``on_break(done, total)`` is called
+    after each break (progress).
     """
     paths = np.asarray(paths, np.int64)
     n_tips, n_steps = paths.shape
@@ -46,6 +47,8 @@ def break_sequence(solver, specimen, paths, a_start=None) -> ComplianceCurve:
         solver.set_damage(paths[:, j], 1.0)
         solver.commit()
         dbar.append(solver.delta_bar())
+        if on_break is not None:
+            on_break(j + 1, n_steps)
     dbar = np.array(dbar)
     released = 0.5 * specimen.total_load * np.diff(dbar)
     g = released / (specimen.thickness * ell.sum(0))

@@ -39,15 +39,18 @@ def break_order(history):
     return out
 
 
-def ordered_curve(solver, specimen, order):
+def ordered_curve(solver, specimen, order, on_break=None):
     """G (J/m^2) of each bond of ``order`` broken one at a time under the constant load, and
-    delta_bar (m) before the first break and after each."""
+    delta_bar (m) before the first break and after each; ``on_break(done, total)`` after each
+    break (progress)."""
     dbar = [solver.delta_bar()]
     solver.expect(np.array([b.contact for b in order], np.int64))
-    for b in order:
+    for j, b in enumerate(order):
         solver.set_damage(np.array([b.contact]), 1.0)
         solver.commit()
         dbar.append(solver.delta_bar())
+        if on_break is not None:
+            on_break(j + 1, len(order))
     dbar = np.array(dbar)
     lengths = np.array([b.length for b in order])
     g = 0.5 * specimen.total_load * np.diff(dbar) / (specimen.thickness * lengths)
@@ -79,10 +82,10 @@ def _loop_g(history, order):
     return out
 
 
-def compare_ordered(result, write=True):
+def compare_ordered(result, write=True, on_break=None):
     """``compare compliance`` of a run with [[crack]] cracks or whose tips moved at different
     N: one row per broken bond, the run's N and delta ratio when the bond reached D = 1
-    against the ordered compliance's."""
+    against the ordered compliance's (``on_break``: as in ``ordered_curve``)."""
     from demfat.compare import (Comparison, ComplianceCurve, Row, _ref_name, formula_g,
                                 result_case)
     from demfat.errors import InputError
@@ -101,7 +104,7 @@ def compare_ordered(result, write=True):
     for k in range(specimen.n_tips):  # an initiated tip: its first bond, as the run chose it
         if specimen.initiation is not None and np.isfinite(specimen.initiation[k]).all():
             specimen.tips[k] = h["tip_contact"][0, k]
-    g, dbar = ordered_curve(solver, specimen, order)
+    g, dbar = ordered_curve(solver, specimen, order, on_break)
     pa = case.paris
     n_c = tip_cycles(order, g, case.material.E, pa.C, pa.M, pa.K_ref, float(h["N"][0]))
     rows = np.array([b.row for b in order])

@@ -155,8 +155,14 @@ def test_random_plate_is_checked_in_the_run_order(tmp_path):
     run_case(load_case(case), tmp_path / "small.h5")
     r = open_result(tmp_path / "small.h5")
     assert not tips_in_step(r.history)
-    _, dem, _ = compare_compliance(r, write=False)
-    assert "run's order" in dem.reference and len(dem.rows) == len(break_order(r.history))
+    calls = []
+    _, dem, _ = compare_compliance(r, write=False, on_break=lambda *a: calls.append(a))
+    bonds = len(break_order(r.history))
+    assert "run's order" in dem.reference and len(dem.rows) == bonds
+    assert calls == [(j, bonds) for j in range(1, bonds + 1)]  # the progress reports
     run_case(load_case(CASES / "smoke.toml"), tmp_path / "smoke.h5")
-    _, grid, _ = compare_compliance(open_result(tmp_path / "smoke.h5"), write=False)
-    assert grid.reference == "compliance"
+    calls.clear()
+    smoke = open_result(tmp_path / "smoke.h5")
+    _, grid, _ = compare_compliance(smoke, write=False, on_break=lambda *a: calls.append(a))
+    steps = min(len(p) for p in smoke.crack_paths)
+    assert grid.reference == "compliance" and calls[-1] == (steps, steps) == (len(calls),) * 2
