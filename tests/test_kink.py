@@ -35,18 +35,21 @@ def test_maximum_tangential_stress_kink_is_53_1_degrees():
 def test_kink_is_signed_toward_the_plane_normal_to_the_load(start, turn, expected):
     origin = np.array([0.06, 0.06])
     e0 = np.array([math.cos(math.radians(start)), math.sin(math.radians(start))])
-    line = np.vstack([origin, straight(origin, start + turn)[1:]])
-    k, late = kink.measure_tip(origin, e0, line, D)
+    line = np.vstack([origin, straight(origin, start + turn, length=24 * D, pieces=48)[1:]])
+    k, late, after = kink.measure_tip(origin, e0, line, D)
     assert k == pytest.approx(expected, abs=3e-13)  # measured 8.5e-14 degrees
     off = abs(start + turn) % 180
     assert late == pytest.approx(min(off, 180 - off), abs=4.5e-13)  # measured 1.4e-13
+    assert after == pytest.approx(min(off, 180 - off), abs=1.1e-13)  # measured 3.6e-14
 
 
 def test_path_short_of_the_distance_is_not_measured():
     origin = np.zeros(2)
     line = straight(origin, 0.0, length=8 * D)
-    k, late = kink.measure_tip(origin, np.array([1.0, 0.0]), line, D)
-    assert k == pytest.approx(0.0, abs=1e-15) and math.isnan(late)
+    k, late, after = kink.measure_tip(origin, np.array([1.0, 0.0]), line, D)
+    assert k == pytest.approx(0.0, abs=1e-15) and math.isnan(late) and math.isnan(after)
+    line = straight(origin, 0.0, length=15 * D)  # reaches 10 d, not 20 d
+    assert math.isnan(kink.measure_tip(origin, np.array([1.0, 0.0]), line, D)[2])
 
 
 def test_leaving_point_is_on_the_circle_within_the_crossing_segment():
