@@ -82,13 +82,24 @@ def elimination_tree(indptr, indices):
     its Cholesky factor has i on the tree path from j to the root, so that path holds the
     nonzeros of L^-1 e_j and everything x_j of L^-T y depends on."""
     n = len(indptr) - 1
+    identity = np.arange(n)
+    return permuted_elimination_tree(indptr, indices, identity, identity)
+
+
+@njit(**JIT)
+def permuted_elimination_tree(indptr, indices, order, position):
+    """``elimination_tree`` of P A P^T without forming it: column k of P A P^T is column
+    ``order[k]`` of A, and row i of A is row ``position[i]`` of P A P^T (``position`` the
+    inverse of ``order``)."""
+    n = len(indptr) - 1
     parent = np.empty(n, np.int64)
     ancestor = np.empty(n, np.int64)
     for k in range(n):
         parent[k] = ancestor[k] = -1
     for k in range(n):
-        for q in range(indptr[k], indptr[k + 1]):
-            i = indices[q]
+        c = order[k]
+        for q in range(indptr[c], indptr[c + 1]):
+            i = position[indices[q]]
             while i != -1 and i < k:
                 step = ancestor[i]
                 ancestor[i] = k

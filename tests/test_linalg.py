@@ -435,3 +435,21 @@ def test_tip_displacements_from_the_capacitance_system_equal_the_field(plate_fac
     monkeypatch.undo()
     solvers[0].set_damage(tips[2:3], 0.0)
     assert np.isfinite(solvers[0].break_energy(line[0, 8:10])).all()
+
+
+def test_permuted_elimination_tree_is_that_of_the_permuted_matrix():
+    """``permuted_elimination_tree`` of A with an order equals ``elimination_tree`` of
+    P A P^T formed explicitly, node for node."""
+    from demfat.linalg import permuted_elimination_tree
+
+    rng = np.random.default_rng(5)
+    n = 300
+    a = sp.random(n, n, density=0.02, random_state=rng, format="csc")
+    a = (a + a.T + sp.identity(n)).tocsc()
+    order = rng.permutation(n)
+    position = np.empty(n, np.int64)
+    position[order] = np.arange(n)
+    permuted = a[order][:, order].tocsc()
+    want = elimination_tree(permuted.indptr, permuted.indices)
+    got = permuted_elimination_tree(a.indptr, a.indices, order.astype(np.int64), position)
+    assert np.array_equal(got, want) and (got >= 0).sum() > n // 2

@@ -15,7 +15,7 @@ import ctypes
 import numpy as np
 
 from demfat.solvers.cholmod_lib import DirectFactor, library, supernodes
-from demfat.linalg import (elimination_tree, reach, sparse_triangular_solve,
+from demfat.linalg import (permuted_elimination_tree, reach, sparse_triangular_solve,
                            unit_lower_from_cholesky, unit_lower_from_supernodes,
                            unit_lower_solve, unit_lower_transpose_solve,
                            unit_lower_transpose_solve_at)
@@ -160,9 +160,8 @@ class SparseFactor:
         # pattern is L's under diagonal pivoting).
         order = np.empty(n, np.int64)
         order[self._perm_r] = np.arange(n)
-        ordered = k0[order][:, order].tocsc()
-        self._parent = elimination_tree(ordered.indptr, ordered.indices)
-        del ordered, order
+        self._parent = permuted_elimination_tree(k0.indptr, k0.indices, order, self._perm_r)
+        del order
         self._ut = None
         self._work = np.zeros(n)
         self._many = np.zeros(0)  # ``scratch``
