@@ -73,16 +73,14 @@ def _read():
 
 
 def _write(cache):
-    """Write the cache atomically (a temporary file renamed over it); a cache that cannot be
-    written is left alone: the constants are then recomputed by the next run."""
+    """Write the cache atomically (``files.write_text``); a cache that cannot be written is
+    left alone: the constants are then recomputed by the next run."""
+    from demfat.errors import InputError
+    from demfat.files import write_text
+
     path = cache_file()
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps(cache, indent=1))
-        os.replace(tmp, path)
-    except OSError:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass
+        write_text(path, json.dumps(cache, indent=1))
+    except (OSError, InputError):
+        pass

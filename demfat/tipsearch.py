@@ -159,13 +159,17 @@ class TipSearch:
             cand = cand[ahead >= -self.slack]
         return cand, bridges
 
+    def _tension(self, solver, cand):
+        """Normal forces k_n delta_n (N) of the (non-empty) ``cand`` and the largest."""
+        score = self.kn[cand] * solver.contact_displacements(cand)[0]
+        return score, float(score.max())
+
     def _weighed(self, solver, cand):
         """The contacts of ``cand`` whose tensile normal force is at least ``ENERGY_SHARE``
         of the largest: those the energy rule weighs."""
         if not len(cand):
             return cand
-        score = self.kn[cand] * solver.contact_displacements(cand)[0]
-        top = float(score.max())
+        score, top = self._tension(solver, cand)
         return cand[score >= ENERGY_SHARE * top] if top > 0 else cand[:0]
 
     def _first(self, solver, cand, old, direction):
@@ -174,9 +178,7 @@ class TipSearch:
         tension."""
         if not len(cand):
             return None, 0.0
-        dn, _ = solver.contact_displacements(cand)
-        score = self.kn[cand] * dn
-        top = float(score.max())
+        score, top = self._tension(solver, cand)
         if not top > 0:
             return None, 0.0
         if self.rule == "energy":

@@ -128,7 +128,7 @@ def test_full_field_equals_direct_solve(plate_factory, monkeypatch, backend, sym
 
 def test_couplings_of_tips_that_go_on_across_commits(plate_factory):
     """P, the base-to-tip couplings of the active update, is kept per tip and only extended
-    by the base columns added since (``Base.coupling``): with two tips partly damaged over
+    by the base columns added since (``Base.couplings``): with two tips partly damaged over
     three commits (each commit absorbs them into the base, and they go on), and a third tip
     joining, P equals the dots of every base W factor with the tips' V factors computed
     afresh, bit for bit, and the field equals a direct solve."""

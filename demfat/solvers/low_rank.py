@@ -100,15 +100,11 @@ class Base:
         self.gxb = ref.gx0
         self.damage = ref.d0.copy()
 
-    def coupling(self, c):
-        """Contact c's rows of P = U_b^T K0^-1 U_a, (2 m, 2): the W factor of every base
-        column dotted with c's V factors. Each entry is a K0 form of one pair of contacts and
-        never changes, so only the base columns added since c's last call are computed."""
-        return self.couplings([c])[0]
-
     def couplings(self, contacts):
-        """``coupling`` of each of ``contacts``, the base columns read once for ``BATCH`` of
-        them (``sparse_dots_many``; the same sums, bit for bit)."""
+        """Each contact c's rows of P = U_b^T K0^-1 U_a, (2 m, 2): the W factor of every base
+        column dotted with c's V factors. Each entry is a K0 form of one pair of contacts and
+        never changes, so only the base columns added since c's last call are computed; the
+        base columns are read once for ``BATCH`` contacts (``sparse_dots_many``)."""
         total = 2 * len(self.ids)
         done = {c: len(self._coupling.get(c, ())) for c in contacts}
         todo = [c for c in dict.fromkeys(contacts) if done[c] < total]
