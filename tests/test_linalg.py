@@ -1,5 +1,8 @@
 """Sparse kernels of the implicit solver against dense linear algebra."""
 
+import mmap
+import sys
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -234,6 +237,36 @@ def test_supernodes_read_in_place_equal_getfactor(plate_factory, monkeypatch):
     for a, b in zip(in_place._l, copied._l):
         assert np.array_equal(a, b)
     assert np.array_equal(in_place._udiag, copied._udiag)
+
+
+def _whole_pages(values, start):
+    """The part of ``values[start:]`` that covers whole memory pages."""
+    base, page = values.ctypes.data, mmap.PAGESIZE
+    first = -(-(base + start * values.itemsize) // page) * page
+    end = (base + values.nbytes) // page * page
+    return values[(first - base) // values.itemsize:(end - base) // values.itemsize]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="madvise MADV_DONTNEED")
+def test_factor_padding_is_given_back_after_the_rewrite(plate_factory, monkeypatch):
+    """Once CHOLMOD's supernodes are rewritten as L at the front of their value array, the
+    whole pages behind L (padding, and entries already moved forward) go back to the system
+    (they read as zeros), and L is the one of a factor that keeps them, bit for bit."""
+    from demfat.solvers import factor as factor_module
+
+    stiffness = _reduced_stiffness_of(ImplicitSolver.for_specimen(plate_factory(4e-3)))
+    released = SparseFactor(stiffness)
+    values = released._supernodes[4]
+    released.prepare_restricted()
+    tail = _whole_pages(values, len(released._l[2]))
+    assert tail.nbytes >= mmap.PAGESIZE and not tail.any()
+    monkeypatch.setattr(factor_module, "release_pages", lambda view, start: 0)
+    kept = SparseFactor(stiffness)
+    kept_values = kept._supernodes[4]
+    kept.prepare_restricted()
+    assert _whole_pages(kept_values, len(kept._l[2])).any()  # what is given back held data
+    for a, b in zip(released._l, kept._l):
+        assert np.array_equal(a, b)
 
 
 def _factor_pair(k0, monkeypatch, order=None):

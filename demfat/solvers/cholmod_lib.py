@@ -10,7 +10,9 @@ this is used where the library is not found or the Common layout check fails.
 
 import ctypes
 import glob
+import mmap
 import os
+import sys
 import weakref
 
 import numpy as np
@@ -191,6 +193,29 @@ class DirectFactor:
             ctypes.memmove(col.ctypes.data, _Dense.from_address(x).x, 8 * self.n)
             self._lib.cholmod_l_free_dense(ctypes.byref(ctypes.c_void_p(x)), self._common)
         return cols.reshape(np.shape(b))
+
+
+#: madvise(2) advice that frees a range's pages at once (Linux; reads then give zeros).
+MADV_DONTNEED = 4
+
+
+def release_pages(view, start):
+    """Give the whole memory pages of ``view[start:]`` back to the system without freeing the
+    allocation: for a factor's arrays that are never read again once it is rewritten as L
+    (the padding of CHOLMOD's supernodal values behind the compacted L, the supernodes' row
+    lists), which would otherwise stay resident until the factor is freed. Linux only
+    (madvise MADV_DONTNEED); elsewhere, and if the call fails, the pages simply stay."""
+    if not sys.platform.startswith("linux"):
+        return 0
+    page = mmap.PAGESIZE
+    first = -(-(view.ctypes.data + start * view.itemsize) // page) * page
+    end = (view.ctypes.data + view.nbytes) // page * page
+    if end <= first:
+        return 0
+    madvise = ctypes.CDLL(None, use_errno=True).madvise
+    madvise.restype = ctypes.c_int
+    madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+    return end - first if madvise(first, end - first, MADV_DONTNEED) == 0 else 0
 
 
 def lower_triangle(k0):

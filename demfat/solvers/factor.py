@@ -14,7 +14,7 @@ import ctypes
 
 import numpy as np
 
-from demfat.solvers.cholmod_lib import DirectFactor, library, supernodes
+from demfat.solvers.cholmod_lib import DirectFactor, library, release_pages, supernodes
 from demfat.linalg import (permuted_elimination_tree, reach, sparse_triangular_solve,
                            unit_lower_from_cholesky, unit_lower_from_supernodes,
                            unit_lower_solve, unit_lower_transpose_solve,
@@ -194,8 +194,11 @@ class SparseFactor:
         CHOLMOD factor) and D. Done after the first solve, at the first restricted solve or
         ``prepare_restricted``."""
         indptr, indices, self._diag, count = unit_lower_from_supernodes(*self._supernodes)
-        self._lower = (indptr, indices, self._supernodes[-1][:count])
+        rows, values = self._supernodes[3:5]
+        self._lower = (indptr, indices, values[:count])
         self._supernodes = None
+        release_pages(values, count)  # CHOLMOD's padding behind L
+        release_pages(rows, 0)
 
     @property
     def nnz(self) -> int:
