@@ -64,7 +64,7 @@ def signature(arguments):
     return tuple(numba.typeof(a) for a in arguments)
 
 
-def _cached(kernel):
+def cached(kernel):
     """Whether numba's cache holds an index for ``kernel`` (any signature)."""
     try:
         return os.path.exists(kernel._cache._cache_file._index_path)
@@ -98,7 +98,7 @@ def _mark():
     """Write the marker if numba's cache holds the compiled steps (atomically: a run reading
     it never sees half a file)."""
     path, stamps = _marker()
-    if path is None or not all(_cached(kernel) for kernel, _ in _kernels()
+    if path is None or not all(cached(kernel) for kernel, _ in _kernels()
                                if kernel.py_func.__name__ in SECOND):
         return
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
@@ -124,7 +124,7 @@ def start():
     if _process is not None or _marked():
         return
     path, _ = _marker()
-    if path is None and all(_cached(kernel) for kernel, _ in _kernels()
+    if path is None and all(cached(kernel) for kernel, _ in _kernels()
                             if kernel.py_func.__name__ in SECOND):
         return
     # Started in the folder that holds this package, so that ``-m`` imports this very copy

@@ -1,5 +1,6 @@
 """Shared helpers: paths, the plate of the paper, running the CLI."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,38 @@ CASES = ROOT / "cases"
 PLATE = dict(width=0.1, height=0.16, thickness=1.0, crack_length=0.012, sigma=1e6,
              kn=1e10, ks=1e10)
 E = 10e9
+
+
+#: The second process that compiles the explicit engine's kernels (``pytest_sessionstart``).
+_warming = None
+
+
+def pytest_sessionstart(session):
+    """Where numba's cache lacks the relaxation kernels, compile them in a second process
+    (tests/warm_kernels.py) while the tests run on the first core; it imports the demfat
+    this process imports (numba keys its cache by the source file)."""
+    global _warming
+    import demfat
+    from demfat import relaxation
+    from demfat.ahead import cached
+
+    if all(cached(getattr(relaxation, name)) for name in dir(relaxation)
+           if name.startswith("relax_")):
+        return
+    package_root = Path(demfat.__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(package_root)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+    _warming = subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py")],
+                                env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+
+
+def pytest_sessionfinish(session):
+    """End the compiling process if it still runs (numba writes a cache file whole or not
+    at all)."""
+    if _warming is not None and _warming.poll() is None:
+        _warming.terminate()
+        _warming.wait()
 
 
 #: Commands run in a new process even when ``process=False``: they start worker processes
