@@ -18,8 +18,8 @@ Both leave out the contacts behind the tip: those whose contact point lies on
 the side of the broken contact the crack came from, a negative projection on the tip's crack
 direction e (docs/cracks.md; without it a tip can walk back along its own faces). Contacts
 sideways of the tip (projection 0) stay candidates, so a crack may turn by up to 90 degrees
-in one contact. The candidates come from a slab of the contact points sorted by x (no
-spatial index to build or import at start-up), then the exact distance.
+in one contact. The candidates come from the 3 x 3 cells of a grid of the contact points
+around the broken contact (binned once, by one sort), then the exact distance.
 
 The crack grows continually (Sec. 3.2: the next contact is the one "in whose contact domain
 the crack continually grew"): its faces are the broken facets, end to end. On a lattice the
@@ -66,17 +66,40 @@ class TipSearch:
         self.centres = pk.positions[pk.contacts]  #: (m, 2, 2) centres of each contact's discs
         self.radius = radius * specimen.packing.mean_diameter * (1 + 1e-9)
         self.slack = 1e-9 * specimen.packing.mean_diameter  #: m, a sideways point's round-off
-        self.by_x = np.argsort(self.points[:, 0], kind="stable")
-        self.sorted_x = self.points[self.by_x, 0]
+        self._grid()
         self._memo = None  #: contact -> U_c (J) within ``next_tips``
 
+    def _grid(self):
+        """The contacts binned on square cells a little wider than the search radius (CSR
+        over the cells, each cell's contacts in the order of x), so that ``near`` looks at
+        the 3 x 3 cells around a point, not at every contact."""
+        pts = self.points
+        self.rank = np.empty(len(pts), np.int64)  #: position of each contact in x order
+        self.rank[np.argsort(pts[:, 0], kind="stable")] = np.arange(len(pts))
+        self.cell = 1.001 * self.radius
+        self.origin = pts.min(axis=0) if len(pts) else np.zeros(2)
+        ij = np.floor((pts - self.origin) / self.cell).astype(np.int64)
+        self.shape = tuple(int(v) + 1 for v in (ij.max(axis=0) if len(pts) else (0, 0)))
+        key = ij[:, 0] * self.shape[1] + ij[:, 1]
+        self.by_cell = np.lexsort((self.rank, key))
+        self.cell_start = np.searchsorted(key[self.by_cell],
+                                          np.arange(self.shape[0] * self.shape[1] + 1))
+
     def near(self, contact):
-        """Contacts whose point lies within the search radius of ``contact``'s point."""
+        """Contacts whose point lies within the search radius of ``contact``'s point (and
+        whose x is within it), in the order of x."""
         centre = self.points[contact]
-        lo = np.searchsorted(self.sorted_x, centre[0] - self.radius, side="left")
-        hi = np.searchsorted(self.sorted_x, centre[0] + self.radius, side="right")
-        slab = self.by_x[lo:hi]
-        return slab[np.linalg.norm(self.points[slab] - centre, axis=1) <= self.radius]
+        i, j = np.floor((centre - self.origin) / self.cell).astype(np.int64)
+        rows = range(max(i - 1, 0), min(i + 2, self.shape[0]))
+        cols = max(j - 1, 0), min(j + 2, self.shape[1])
+        cand = np.concatenate([self.by_cell[self.cell_start[r * self.shape[1] + cols[0]]:
+                                            self.cell_start[r * self.shape[1] + cols[1]]]
+                               for r in rows])
+        x = self.points[cand, 0]
+        keep = ((x >= centre[0] - self.radius) & (x <= centre[0] + self.radius)
+                & (np.linalg.norm(self.points[cand] - centre, axis=1) <= self.radius))
+        cand = cand[keep]
+        return cand[np.argsort(self.rank[cand])]
 
     def gaps(self, near, path, direction):
         """(start, end) points (g, 2) of the gaps between consecutive broken facets of

@@ -69,3 +69,27 @@ def test_next_tip_is_the_largest_tension_within_four_diameters(weakened, rule):
     assert out.crack_paths == [[int(t)] for t in sp.tips]
     new_tips = np.concatenate([r["tip_contact"] for r in rows])[-1]
     assert list(new_tips) == picks
+
+
+@pytest.mark.parametrize("kind, radius", [("square", 4.0), ("random", 4.0), ("random", 1.0)])
+def test_near_is_every_contact_within_the_radius_in_x_order(kind, radius):
+    """The grid's search around each contact returns what a scan of all contacts does: those
+    within the radius (and within it in x), ordered by x as a stable sort puts them."""
+    from demfat.packing import square_packing
+    from demfat.random_packing import random_packing
+    from demfat.specimen import outline, plate
+    from demfat.tipsearch import TipSearch
+
+    packing = (square_packing(12, 16, D) if kind == "square"
+               else random_packing(0.012, 0.016, 1e-3, 1.5, 3, 0.15)[0])
+    x0, y0, x1, y1 = outline(packing)
+    spec = plate(packing, x1 - x0, y1 - y0, 1.0, 0.003, 1e6, 1e10, 1e10)
+    search = TipSearch(spec, radius=radius)
+    points = packing.contact_points
+    by_x = np.argsort(points[:, 0], kind="stable")
+    r = search.radius
+    for c in range(packing.n_contacts):
+        x = points[by_x, 0]
+        inside = ((x >= points[c, 0] - r) & (x <= points[c, 0] + r)
+                  & (np.linalg.norm(points[by_x] - points[c], axis=1) <= r))
+        assert np.array_equal(search.near(c), by_x[inside])
