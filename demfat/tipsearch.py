@@ -66,40 +66,13 @@ class TipSearch:
         self.centres = pk.positions[pk.contacts]  #: (m, 2, 2) centres of each contact's discs
         self.radius = radius * specimen.packing.mean_diameter * (1 + 1e-9)
         self.slack = 1e-9 * specimen.packing.mean_diameter  #: m, a sideways point's round-off
-        self._grid()
+        self.grid = ContactGrid(self.points, self.radius)
         self._memo = None  #: contact -> U_c (J) within ``next_tips``
 
-    def _grid(self):
-        """The contacts binned on square cells a little wider than the search radius (CSR
-        over the cells, each cell's contacts in the order of x), so that ``near`` looks at
-        the 3 x 3 cells around a point, not at every contact."""
-        pts = self.points
-        self.rank = np.empty(len(pts), np.int64)  #: position of each contact in x order
-        self.rank[np.argsort(pts[:, 0], kind="stable")] = np.arange(len(pts))
-        self.cell = 1.001 * self.radius
-        self.origin = pts.min(axis=0) if len(pts) else np.zeros(2)
-        ij = np.floor((pts - self.origin) / self.cell).astype(np.int64)
-        self.shape = tuple(int(v) + 1 for v in (ij.max(axis=0) if len(pts) else (0, 0)))
-        key = ij[:, 0] * self.shape[1] + ij[:, 1]
-        self.by_cell = np.lexsort((self.rank, key))
-        self.cell_start = np.searchsorted(key[self.by_cell],
-                                          np.arange(self.shape[0] * self.shape[1] + 1))
-
     def near(self, contact):
-        """Contacts whose point lies within the search radius of ``contact``'s point (and
-        whose x is within it), in the order of x."""
-        centre = self.points[contact]
-        i, j = np.floor((centre - self.origin) / self.cell).astype(np.int64)
-        rows = range(max(i - 1, 0), min(i + 2, self.shape[0]))
-        cols = max(j - 1, 0), min(j + 2, self.shape[1])
-        cand = np.concatenate([self.by_cell[self.cell_start[r * self.shape[1] + cols[0]]:
-                                            self.cell_start[r * self.shape[1] + cols[1]]]
-                               for r in rows])
-        x = self.points[cand, 0]
-        keep = ((x >= centre[0] - self.radius) & (x <= centre[0] + self.radius)
-                & (np.linalg.norm(self.points[cand] - centre, axis=1) <= self.radius))
-        cand = cand[keep]
-        return cand[np.argsort(self.rank[cand])]
+        """Contacts whose point lies within the search radius of ``contact``'s point, in the
+        order of x (``ContactGrid.near``)."""
+        return self.grid.near(contact)
 
     def gaps(self, near, path, direction):
         """(start, end) points (g, 2) of the gaps between consecutive broken facets of
@@ -230,3 +203,40 @@ class TipSearch:
         if new:
             memo.update(zip(new, solver.break_energy(np.array(new, np.int64)).tolist()))
         return np.array([memo[c] for c in cand.tolist()], float)
+
+
+class ContactGrid:
+    """The contact points binned on square cells a little wider than a radius (CSR over the
+    cells, each cell's contacts in the order of x), so that the contacts within the radius of
+    a point are found among the 3 x 3 cells around it, not among all."""
+
+    def __init__(self, points, radius):
+        """``points`` (m, 2) and ``radius`` in m."""
+        self.points, self.radius = points, radius
+        self.rank = np.empty(len(points), np.int64)  #: position of each contact in x order
+        self.rank[np.argsort(points[:, 0], kind="stable")] = np.arange(len(points))
+        self.cell = 1.001 * radius
+        self.origin = points.min(axis=0) if len(points) else np.zeros(2)
+        ij = np.floor((points - self.origin) / self.cell).astype(np.int64)
+        self.shape = tuple(int(v) + 1 for v in (ij.max(axis=0) if len(points) else (0, 0)))
+        key = ij[:, 0] * self.shape[1] + ij[:, 1]
+        self.by_cell = np.lexsort((self.rank, key))
+        self.cell_start = np.searchsorted(key[self.by_cell],
+                                          np.arange(self.shape[0] * self.shape[1] + 1))
+
+    def near(self, contact):
+        """Contacts whose point lies within the radius of ``contact``'s point, in the order of
+        x (the test on x alone kept as well: at the radius it decides as the exact distance's
+        rounding may not)."""
+        centre = self.points[contact]
+        i, j = np.floor((centre - self.origin) / self.cell).astype(np.int64)
+        rows = range(max(i - 1, 0), min(i + 2, self.shape[0]))
+        cols = max(j - 1, 0), min(j + 2, self.shape[1])
+        cand = np.concatenate([self.by_cell[self.cell_start[r * self.shape[1] + cols[0]]:
+                                            self.cell_start[r * self.shape[1] + cols[1]]]
+                               for r in rows])
+        x = self.points[cand, 0]
+        keep = ((x >= centre[0] - self.radius) & (x <= centre[0] + self.radius)
+                & (np.linalg.norm(self.points[cand] - centre, axis=1) <= self.radius))
+        cand = cand[keep]
+        return cand[np.argsort(self.rank[cand])]
