@@ -94,11 +94,11 @@ def test_a_pair_hinged_on_one_bond_loses_its_two_modes_and_regains_them(random_p
     assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 1e-13
 
 
-def test_a_tip_toggling_a_free_body_reuses_its_factorisations(random_plate, monkeypatch):
+def test_a_tip_toggling_a_free_body_costs_no_factorisation(random_plate, monkeypatch):
     """A tip bond set to 1 (its disc left on one bond: pinned), back to 0.5 and to 1 again
-    within a step, as the consistent scheme's trials do: one new factorisation in all (the
-    one before the pin is kept), not one per change, and each state that of a solver built at
-    that damage (measured 6.1e-15 in delta_bar)."""
+    within a step, as the consistent scheme's trials do: the pin is a spring switched on and
+    off in the low-rank update, no new factorisation, and each state that of a solver built
+    at that damage, the pin fixed in its factorisation (measured 6.1e-15 in delta_bar)."""
     from demfat.solvers import implicit
 
     sp, disc = random_plate
@@ -116,7 +116,8 @@ def test_a_tip_toggling_a_free_body_reuses_its_factorisations(random_plate, monk
         fresh = ImplicitSolver(pk, sp.kn, sp.ks, sp.load, sp.constraints, sp.measure, damage)
         assert np.array_equal(solver.pinned, fresh.pinned)
         assert abs(solver.delta_bar() / fresh.delta_bar() - 1) < 1.8e-14
-    assert len(built) == 1 + 5  # the solver's one, one for each fresh solver
+        assert len(solver._bodies.springs()) == (value == 1.0)
+    assert len(built) == 5  # one for each fresh solver, none for the solver
 
 
 def test_a_loaded_disc_cut_loose_is_a_singular_stiffness(plate_factory):
@@ -189,3 +190,36 @@ def test_the_search_from_broken_bonds_agrees_with_the_components_of_the_whole_gr
         constrained |= set(local.tolist())
         found += len(local)
     assert found > 20
+
+
+@pytest.mark.parametrize("spring_on", [False, True], ids=["refactorised", "spring"])
+def test_a_checkpoint_after_a_free_body_restores_bit_for_bit(random_plate, spring_on):
+    """A disc left on one bond and committed (a new factorisation with its pin fixed), then,
+    with ``spring_on``, a second disc left on one bond (a spring, not committed): a fresh
+    solver restored from the checkpoint has the same factorisation damage, pins, springs, G0
+    and equilibrium, bit for bit, and goes on the same."""
+    sp, disc = random_plate
+    pk = sp.packing
+    bonds = bonds_of(pk, [disc])
+    solver = ImplicitSolver.for_specimen(sp)
+    solver.set_damage(bonds[1:], 1.0)
+    solver.commit()
+    second = int(np.argmin(((pk.positions - pk.positions[disc] - [0.004, 0.0]) ** 2).sum(1)))
+    others = bonds_of(pk, [second])
+    solver.set_damage(others[2:], 1.0)
+    solver.commit()
+    if spring_on:
+        solver.set_damage(others[1:2], 1.0)
+        assert len(solver._bodies.springs()) == 1
+    restored = ImplicitSolver.for_specimen(sp)
+    restored.restore(solver.checkpoint())
+    assert np.array_equal(solver._ref.d0, restored._ref.d0)
+    assert np.array_equal(solver.pinned, restored.pinned)
+    for name in ("g0", "rb", "damage"):
+        assert np.array_equal(getattr(solver._base, name), getattr(restored._base, name)), name
+    query = np.concatenate([bonds[:1], others[:1]])
+    for s in (solver, restored):
+        s.set_damage(others[:1], 0.5)
+    assert restored.delta_bar() == solver.delta_bar()
+    for x, y in zip(solver.contact_displacements(query), restored.contact_displacements(query)):
+        assert np.array_equal(x, y)

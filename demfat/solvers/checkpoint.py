@@ -4,13 +4,22 @@ rebuild of its low-rank base from them for ``--resume``."""
 import numpy as np
 
 
-def checkpoint(damage, base, active):
-    """The damage, the committed damage, the base's contacts in the batches they entered and
-    the ``active`` contacts in their order."""
-    return dict(damage=damage.copy(), damage_base=base.damage.copy(),
-                base_ids=np.array(base.ids, np.int64),
-                base_batches=np.array(base.batches, np.int64),
-                active=np.fromiter(active, np.int64, len(active)))
+def checkpoint(damage, base, active, bodies, spring_dofs, reference=None):
+    """The damage, the committed damage (of the contacts, then of the pins' springs), the
+    base's contacts in the batches they entered, the ``active`` contacts in their order; the
+    free ``bodies``' pins (those fixed in the factorisation, all), the broken bonds they rest
+    on and the dofs of the springs; and the ``reference`` damage of the factorisation where
+    it is not the initial one."""
+    state = dict(damage=damage.copy(), damage_base=base.damage.copy(),
+                 base_ids=np.array(base.ids, np.int64),
+                 base_batches=np.array(base.batches, np.int64),
+                 active=np.fromiter(active, np.int64, len(active)),
+                 fixed_pins=bodies.fixed_pins.copy(), pins=bodies.pins.copy(),
+                 pin_bonds=np.flatnonzero(bodies.pin_bonds),
+                 spring_dofs=np.array(spring_dofs, np.int64))
+    if reference is not None:
+        state["reference_damage"] = np.array(reference, float)
+    return state
 
 
 def rebuild_base(base, update, state):

@@ -24,8 +24,9 @@ first order.
 
 Degrees of freedom are (u_x, u_y, phi = r theta) per particle, constrained ones removed.
 The parts: K0 and the contact vectors (``reference``), the base (``low_rank``), the active
-update and the field (``active``), the free-body pins (``pins``), the state saved for
-``--resume`` (``checkpoint``); ``ImplicitSolver`` composes them behind the Solver protocol.
+update and the field (``active``), the free-body pins (``pins``: fixed in K0, or springs in
+the updates until a commit), the state saved for ``--resume`` (``checkpoint``);
+``ImplicitSolver`` composes them behind the Solver protocol.
 """
 
 
@@ -61,8 +62,12 @@ class ImplicitSolver:
         self._measure = np.asarray(measure, float).ravel() * self._scale
         held = np.unique(3 * constraints[:, 0] + constraints[:, 1])  # the specimen's
         damage = np.array(damage, float)
+        self._m = len(damage)
         self._bodies = FreeBodies(packing, self._kn, self._ks, self._load, held, damage)
-        self._kept = {}  # pins -> (reference, base, pin bonds) factorised since the commit
+        #: stiffness of the pins' springs (N/m): a bond's, for a well-conditioned update
+        self._spring_k = float(np.median(self._kn)) if self._m else 1.0
+        self._springs: dict[int, int] = {}  # full dof -> its spring's id (Reference)
+        self._refolded = False  # factorised again since the construction
         self._factorise(damage)
 
     @property
@@ -72,12 +77,12 @@ class ImplicitSolver:
         return np.column_stack([pins // 3, pins % 3])
 
     def _factorise(self, damage):
-        """Factorise K(damage) with the specimen's constraints and the free-body pins; the
-        base of the updates starts empty at that damage."""
-        fixed = self._bodies.fixed(damage)
-        self._pins_key = self._bodies.pins.tobytes()
+        """Factorise K(damage) with the specimen's constraints and the free-body pins fixed
+        (``FreeBodies.fixed_pins``); the base of the updates starts empty at that damage, with
+        no spring."""
+        self._springs = {}
         self._ref = Reference(self._packing, self._kn, self._ks, self._load, self._measure,
-                              fixed, damage)
+                              self._bodies.fixed(), damage)
         self._d = self._ref.d0.copy()
         self._base = Base(self._ref)
         self._active = ActiveUpdate(self._ref, self._base)
@@ -90,20 +95,28 @@ class ImplicitSolver:
 
     # -- Solver interface -------------------------------------------------------------------
     def damage(self):
-        return self._d.copy()
+        return self._d[:self._m].copy()
 
     def set_damage(self, contacts, damage):
         contacts = np.atleast_1d(np.asarray(contacts, np.int64))
         before = self._d[contacts]
         self._d[contacts] = damage
         self._state_changed()
-        if self._bodies.update(self._d, contacts, before):
-            _repin(self)
+        if self._bodies.update(self._d[:self._m], contacts, before):
+            if self._bodies.released():  # a pin of K0 no longer holds: K0 itself changes
+                _refold(self)
+                return
+            contacts = np.concatenate([contacts, _set_springs(self)])
         self._active.track(contacts, self._d)
 
     def commit(self):
         """Move every damage change into the base (x_b = the current equilibrium); check the
-        base for singularity. Costs the base's capacitance factorisation, no full solve."""
+        base for singularity. Costs the base's capacitance factorisation, no full solve;
+        where pins are springs (new free bodies), a new factorisation with them fixed, which
+        also empties the base."""
+        if len(self._bodies.springs()):
+            _refold(self)
+            return
         if self._active.contacts:
             self._active.state(self._d)
             self._base.absorb(self._active, self._d)
@@ -111,18 +124,19 @@ class ImplicitSolver:
         self._active.reset({})
         self._state_changed()
         self._base.factor()
-        self._kept = {}
 
     def checkpoint(self):
         """What the solver carries between steps, as arrays (``demfat.solvers.checkpoint``);
         ``restore`` rebuilds the same arithmetic from them."""
-        return checkpoint(self._d, self._base, self._active.contacts)
+        return checkpoint(self._d, self._base, self._active.contacts, self._bodies,
+                          self._ref.spring_dofs, self._ref.d0[:self._m] if self._refolded
+                          else None)
 
     def restore(self, state):
         """Back to a ``checkpoint`` of a solver built for the same specimen (at its initial
-        damage, nothing committed): G0, its factorisation and x_b are those of the run that
-        was checkpointed, bit for bit."""
-        self._kept = {}
+        damage, nothing committed): the springs, G0, its factorisation and x_b are those of
+        the run that was checkpointed, bit for bit."""
+        _restore_pins(self, state)
         rebuild_base(self._base, self._active, state)
         self._d = np.array(state["damage"], float)
         self._base.factor()
@@ -231,34 +245,62 @@ def _positions(ids, contacts):
     return at if (ids[at] == contacts).all() else None
 
 
-def _repin(solver):
-    """The factorisation for the new pins: the one kept for these pins since the last
-    commit, with every change since its base's commit as active contacts, else a new
-    one. A tip whose damage is set to 1 and back within a step (a free body forming and
-    vanishing with it) so costs one factorisation, not one each time."""
-    bodies = solver._bodies
-    kept = solver._kept.pop(bodies.pins.tobytes(), None)
-    solver._kept = {solver._pins_key: (solver._ref, solver._base, bodies.pin_bonds)}
-    if kept is None:
-        solver._factorise(solver._d.copy())
+def _refold(solver):
+    """A new factorisation at the current damage with every pin fixed in it: the springs
+    and the base start anew."""
+    solver._bodies.fixed_pins = solver._bodies.pins
+    solver._refolded = True
+    solver._factorise(solver._d[:solver._m].copy())
+
+
+def _set_springs(solver):
+    """The springs on the pins that are not fixed in K0 on (D = 1), the others off: the
+    ids of those changed (``demfat.solvers.pins``)."""
+    on = solver._bodies.springs().tolist()
+    _add_springs(solver, [dof for dof in on if dof not in solver._springs])
+    on = set(on)
+    changed = []
+    for dof, c in solver._springs.items():
+        value = 1.0 if dof in on else 0.0
+        if solver._d[c] != value:
+            solver._d[c] = value
+            changed.append(c)
+    return np.array(changed, np.int64)
+
+
+def _add_springs(solver, dofs):
+    """New springs (off) on the full dofs ``dofs``, in order."""
+    if not len(dofs):
         return
-    solver._ref, solver._base, bodies.pin_bonds = kept
-    solver._pins_key = bodies.pins.tobytes()
-    solver._active = ActiveUpdate(solver._ref, solver._base)
-    solver._field = Field(solver._ref, solver._base, solver._active)
-    solver._active.track(np.flatnonzero(solver._d != solver._base.damage), solver._d)
+    ids = solver._ref.add_springs(dofs, solver._spring_k)
+    solver._springs.update(zip(dofs, ids.tolist()))
+    off = np.zeros(len(dofs))
+    solver._d = np.concatenate([solver._d, off])
+    solver._base.damage = np.concatenate([solver._base.damage, off])
+
+
+def _restore_pins(solver, state):
+    """The factorisation (where the run factorised again for a free body), the pins and the
+    springs of a ``checkpoint``, before its base is rebuilt."""
+    if "reference_damage" in state:
+        solver._bodies.fixed_pins = np.asarray(state["fixed_pins"], np.int64)
+        solver._refolded = True
+        solver._factorise(np.array(state["reference_damage"], float))
+    if "pins" in state:
+        solver._bodies.restore(state["fixed_pins"], state["pins"], state["pin_bonds"])
+    _add_springs(solver, np.asarray(state.get("spring_dofs", ()), np.int64).tolist())
 
 
 def support_reactions(solver):
-    """Support reactions K u - f at the constrained dofs (N, N, N m); zero when the
-    constraints only remove rigid-body modes of a self-equilibrated load."""
+    """Support reactions K u - f at the constrained dofs and the pins (N, N, N m), in dof
+    order; zero when they only remove rigid-body modes of a self-equilibrated load."""
     p = solver._packing
     rows, cols, vals = stiffness_triplets(p.contacts, p.normals, p.arms, p.radii,
-                                          solver._kn, solver._ks, solver._d)
+                                          solver._kn, solver._ks, solver.damage())
     n3 = 3 * p.n_particles
     k = sp.coo_matrix((vals, (rows, cols)), shape=(n3, n3)).tocsr()
     x = np.zeros(n3)
     x[solver._ref.free] = solver._field.full(solver._d)
     r = (k @ x - solver._load) / solver._scale
-    fixed = np.setdiff1d(np.arange(n3), solver._ref.free)
+    fixed = np.union1d(np.setdiff1d(np.arange(n3), solver._ref.free), solver._bodies.springs())
     return r[fixed]

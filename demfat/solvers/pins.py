@@ -1,6 +1,15 @@
 """The implicit solver's free-body pins: dofs fixed, beyond the specimen's constraints, so that
 bodies the broken bonds cut loose do not make the stiffness singular (the searches are
-``demfat.mechanisms``)."""
+``demfat.mechanisms``).
+
+The pins of a factorisation are removed from K0 with the constraints. Those found later are
+springs of stiffness k on their dofs S (``Reference.add_springs``), switched on and off
+through the low-rank updates, so that a free body forming and vanishing within a step (a
+tip's trials) costs no factorisation; the solver folds them into a new factorisation at the
+next commit (``ImplicitSolver.commit``). A spring does what fixing S does: with K N = 0 (the bodies' zero-energy modes, N_S invertible by the
+choice of S) and N^T f = 0 (they carry no load), (K + k E_S E_S^T) u = f projected on N gives
+N_S^T k u_S = 0, so u_S = 0 and K u = f: the same forces, whatever k > 0.
+"""
 
 import numpy as np
 
@@ -12,27 +21,38 @@ SEARCHES_KEPT = 8
 
 class FreeBodies:
     """The pins (full dofs) at the current damage, beyond the specimen's ``held`` dofs; ``load``
-    is the generalised load (N, N, N m / r)."""
+    is the generalised load (N, N, N m / r). ``fixed_pins``: those of the initial damage."""
 
     def __init__(self, packing, kn, ks, load, held, damage):
         self._packing, self._kn, self._ks, self._load = packing, kn, ks, load
         self.held = held
         self._graph = bond_graph(packing.contacts, packing.n_particles)
         self.pins = self._search(damage, held, np.flatnonzero(damage >= 1.0), everywhere=True)
-        #: broken bonds the pins may rest on, set by ``fixed`` for a factorisation
-        self.pin_bonds = None
+        #: the pins fixed in the factorisation (removed from K0)
+        self.fixed_pins = self.pins
+        #: broken bonds the pins may rest on: those broken when the pins last changed
+        self.pin_bonds = self._resting(damage)
         #: pins of the whole-packing searches, by the set of broken bonds they were made for
         #: (a tip whose trials go to D = 1 and back repeats the same two)
         self._searched = {}
 
-    def fixed(self, damage):
-        """Mask of the full dofs fixed (held or pinned) for a factorisation at ``damage``;
-        while pins are held, every broken bond is one they may rest on."""
-        self.pin_bonds = (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
+    def _resting(self, damage):
+        return (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
+
+    def fixed(self):
+        """Mask of the full dofs fixed in a factorisation: held or ``fixed_pins``."""
         fixed = np.zeros(3 * self._packing.n_particles, bool)
         fixed[self.held] = True
-        fixed[self.pins] = True
+        fixed[self.fixed_pins] = True
         return fixed
+
+    def springs(self):
+        """The pins that are springs (not fixed in the factorisation), sorted full dofs."""
+        return np.setdiff1d(self.pins, self.fixed_pins)
+
+    def released(self):
+        """True if a pin fixed in the factorisation no longer holds (it takes a new one)."""
+        return not np.isin(self.fixed_pins, self.pins).all()
 
     def _search(self, damage, held, broken, everywhere):
         """Dofs to fix, beyond ``held``, for the free bodies the ``broken`` contacts leave
@@ -48,7 +68,7 @@ class FreeBodies:
     def update(self, d, contacts, before):
         """After a change of ``contacts`` (from damage ``before``) to ``d``: new free bodies
         where they reached D = 1, or pins that no longer hold where a bond they may rest on
-        healed. True if the pins changed (the stiffness is then to be factorised anew)."""
+        healed. True if the pins changed (their springs are then to be set anew)."""
         if (self.pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
             broken = np.flatnonzero(d >= 1.0)
             pins = self._searched.get(broken.tobytes())
@@ -66,4 +86,13 @@ class FreeBodies:
         if np.array_equal(pins, self.pins):
             return False
         self.pins = pins
+        self.pin_bonds = self._resting(d)
         return True
+
+    def restore(self, fixed_pins, pins, pin_bonds):
+        """Back to the pins (fixed in the factorisation, all) and the broken bonds
+        ``pin_bonds`` (ids) of a checkpoint."""
+        self.fixed_pins = np.asarray(fixed_pins, np.int64)
+        self.pins = np.asarray(pins, np.int64)
+        self.pin_bonds = np.zeros(len(self.pin_bonds), bool)
+        self.pin_bonds[np.asarray(pin_bonds, np.int64)] = True

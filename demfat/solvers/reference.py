@@ -57,10 +57,18 @@ def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
 
 class Reference:
     """K0 = K(damage) with the dofs ``fixed`` (a full-dof mask) removed, its factorisation,
-    x0 = K0^-1 f and yg = K0^-1 g (``load``, ``measure``: generalised, full dofs)."""
+    x0 = K0^-1 f and yg = K0^-1 g (``load``, ``measure``: generalised, full dofs).
+
+    Beyond the packing's contacts 0..m-1 it holds the springs the free-body pins put on single
+    dofs (``add_springs``, ``demfat.solvers.pins``): spring m + k stands on full dof
+    ``spring_dofs[k]``, a column e_dof of U with k_n = -stiffness, k_s = 0 and D0 = 0, so that
+    D = 1 adds stiffness * e e^T to K through the same low-rank updates as a bond's damage."""
 
     def __init__(self, packing, kn, ks, load, measure, fixed, damage):
-        self.packing, self.kn, self.ks = packing, kn, ks
+        self.packing = packing
+        self.kn, self.ks = np.asarray(kn, float), np.asarray(ks, float)
+        self.m = packing.n_contacts
+        self.spring_dofs = np.empty(0, np.int64)
         n_p = packing.n_particles
         self.free = np.flatnonzero(~fixed)
         n = len(self.free)
@@ -104,13 +112,37 @@ class Reference:
         self.gx0 = float(self.g @ x0)
         self._split: dict[int, tuple] = {}  # contact -> (Vn, Vs, Wn, Ws) sparse factors
 
+    def add_springs(self, dofs, stiffness):
+        """Ids of new springs (N/m) on the free full dofs ``dofs``, at D0 = 0 (no stiffness
+        added until their damage is set to 1)."""
+        dofs = np.asarray(dofs, np.int64)
+        if (self.reduced[dofs] == self.n).any():
+            raise ValueError("a spring on a constrained dof")
+        ids = self.m + len(self.spring_dofs) + np.arange(len(dofs))
+        self.spring_dofs = np.concatenate([self.spring_dofs, dofs])
+        self.kn = np.concatenate([self.kn, np.full(len(dofs), -float(stiffness))])
+        self.ks = np.concatenate([self.ks, np.zeros(len(dofs))])
+        self.d0 = np.concatenate([self.d0, np.zeros(len(dofs))])
+        return ids
+
     # -- contact kinematics in reduced dofs -------------------------------------------------
     def rows(self, ids):
-        """Reduced dofs and coefficients of contacts ``ids``; constrained dofs point at row 0
-        with a zero coefficient, so gathers need no padding."""
+        """Reduced dofs and coefficients of contacts (or springs) ``ids``; constrained dofs
+        point at row 0 with a zero coefficient, so gathers need no padding. A spring's row
+        is e_dof (bn) and zero (bs)."""
         p = self.packing
-        dofs, bn, bs = contact_b_vectors(p.contacts, p.normals, p.arms, p.radii,
-                                         np.asarray(ids, np.int64))
+        ids = np.asarray(ids, np.int64)
+        springs = ids >= self.m
+        if springs.any():
+            dofs = np.zeros((len(ids), 6), np.int64)
+            bn, bs = np.zeros((len(ids), 6)), np.zeros((len(ids), 6))
+            real = ~springs
+            dofs[real], bn[real], bs[real] = contact_b_vectors(p.contacts, p.normals, p.arms,
+                                                               p.radii, ids[real])
+            dofs[springs, 0] = self.spring_dofs[ids[springs] - self.m]
+            bn[springs, 0] = 1.0
+        else:
+            dofs, bn, bs = contact_b_vectors(p.contacts, p.normals, p.arms, p.radii, ids)
         dofs = self.reduced[dofs]
         fixed = dofs == self.n
         dofs[fixed] = 0
