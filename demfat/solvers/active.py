@@ -45,13 +45,14 @@ class ActiveUpdate:
                 self._prepared = False
 
     def extend_to(self, contacts):
-        """Make the distinct ``contacts`` the active set where they hold every active contact
-        (the tips, some at their committed damage: w = 0 for those); the field is the same
-        whatever the active set."""
-        if (len(self.contacts) < len(contacts) == len(set(contacts))
-                and set(self.contacts) <= set(contacts)):
-            self.reset(dict.fromkeys(contacts))
-            self.forget()
+        """Make the distinct ``contacts`` active (the tips, some at their committed damage:
+        w = 0 for those), first in the active set, the other active contacts after them (the
+        pins' springs); the field is the same whatever the active set."""
+        if len(contacts) != len(set(contacts)) or set(contacts) <= set(self.contacts):
+            return
+        wanted = set(contacts)
+        self.reset(dict.fromkeys(list(contacts) + [c for c in self.contacts if c not in wanted]))
+        self.forget()
 
     def forget(self):
         """Forget the update solved at the previous damage."""

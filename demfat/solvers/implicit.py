@@ -170,7 +170,7 @@ class ImplicitSolver:
         if not (isinstance(contacts, np.ndarray) and contacts.dtype == np.int64):
             contacts = np.atleast_1d(np.asarray(contacts, np.int64))
         ids, w, z = self._active.state(self._d)
-        if len(ids) == len(contacts):  # the fatigue loop's query: the active tips, any order
+        if len(ids) >= len(contacts):  # the fatigue loop's query: the active tips, any order
             at = _positions(ids, contacts)
             if at is not None:
                 return z[0::2][at], z[1::2][at]
@@ -237,8 +237,8 @@ def _break_energies(solver, contacts):
 def _positions(ids, contacts):
     """Positions of ``contacts`` in ``ids`` (both int64, distinct entries), or None when some
     contact is not there: the active contacts are kept in the order they changed, which after
-    one tip of several has moved is not the tips' order."""
-    if (ids == contacts).all():
+    one tip of several has moved is not the tips' order, and may hold the pins' springs."""
+    if len(ids) == len(contacts) and (ids == contacts).all():
         return slice(None)
     order = np.argsort(ids, kind="stable")
     at = order[np.minimum(np.searchsorted(ids[order], contacts), len(ids) - 1)]
