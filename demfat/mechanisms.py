@@ -98,7 +98,9 @@ def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=
     """Dofs (3 p + k, k = 0 u_x, 1 u_y, 2 theta) to fix that remove the zero-energy modes
     local to the ``hops``-bond neighbourhood of discs ``around`` (``graph``: the packing's
     BondGraph); ``fixed_dofs`` are already held. ``load`` is the (3 n,) load in the
-    stiffness's dofs."""
+    stiffness's dofs. The intact bonds enter at full stiffness: the null space of a sum of
+    positive multiples of b b^T does not depend on the multiples, so the pins depend on which
+    bonds are broken, not on the others' damage."""
     damage = np.asarray(damage, float)
     region = neighbourhood(graph, damage, np.asarray(around, np.int64), hops)
     dofs = (3 * region[:, None] + np.arange(3)).ravel()
@@ -106,7 +108,7 @@ def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=
     bonds = touching(graph, damage, region)
     rows, cols, vals = stiffness_triplets(packing.contacts[bonds], packing.normals[bonds],
                                           packing.arms[bonds], packing.radii, kn[bonds],
-                                          ks[bonds], damage[bonds])
+                                          ks[bonds], np.zeros(len(bonds)))
     rows, cols = _local(dofs, rows), _local(dofs, cols)
     keep = (rows >= 0) & (cols >= 0)
     k = np.zeros((len(dofs), len(dofs)))

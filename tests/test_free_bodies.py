@@ -223,3 +223,41 @@ def test_a_checkpoint_after_a_free_body_restores_bit_for_bit(random_plate, sprin
     assert restored.delta_bar() == solver.delta_bar()
     for x, y in zip(solver.contact_displacements(query), restored.contact_displacements(query)):
         assert np.array_equal(x, y)
+
+
+def test_the_pins_depend_on_the_broken_bonds_only_and_a_repeated_search_is_remembered(
+        random_plate, monkeypatch):
+    """A disc left on one bond: the same pin whatever the damage (< 1) of the intact bonds;
+    a tip's trials that leave it so again and again search once around the bond and once in
+    the whole packing (when the bond heals)."""
+    from demfat import mechanisms
+    from demfat.bond_graph import bond_graph
+
+    sp, disc = random_plate
+    pk = sp.packing
+    bonds = bonds_of(pk, [disc])
+    graph = bond_graph(pk.contacts, pk.n_particles)
+    held = np.unique(3 * sp.constraints[:, 0] + sp.constraints[:, 1])
+    damage = sp.damage0.copy()
+    damage[bonds[1:]] = 1.0
+    found = []
+    intact = damage < 1.0
+    for values in (0.0, 0.9 * np.random.default_rng(3).random(intact.sum()), 0.0):
+        d = damage.copy()
+        d[intact] = values
+        if len(found) == 2:
+            d[bonds[0]] = 1.0 - 1e-12  # the disc's last bond nearly broken, yet intact
+        found.append(mechanisms.hinged_modes(pk, graph, sp.kn, sp.ks, d, held, [disc],
+                                             sp.load.ravel()))
+    assert len(found[0]) == 1
+    assert all(np.array_equal(found[0], f) for f in found[1:])
+    calls = []
+    real = mechanisms.free_body_dofs
+    monkeypatch.setattr(mechanisms, "free_body_dofs", lambda *a: calls.append(1) or real(*a))
+    solver = ImplicitSolver.for_specimen(sp)
+    solver.set_damage(bonds[2:], 1.0)
+    solver.commit()
+    calls.clear()
+    for value in (1.0, 0.5, 1.0, 0.5, 1.0):
+        solver.set_damage(bonds[1:2], value)
+    assert len(calls) == 2 and len(solver._bodies.springs()) == 1

@@ -17,6 +17,8 @@ from demfat.bond_graph import bond_graph
 
 #: Whole-packing searches remembered (the oldest forgotten first).
 SEARCHES_KEPT = 8
+#: Searches around newly broken bonds remembered (a tip's trials repeat them within a step).
+LOCAL_SEARCHES_KEPT = 64
 
 
 class FreeBodies:
@@ -35,6 +37,7 @@ class FreeBodies:
         #: pins of the whole-packing searches, by the set of broken bonds they were made for
         #: (a tip whose trials go to D = 1 and back repeats the same two)
         self._searched = {}
+        self._local = {}  # the searches around new broken bonds, the last used last
 
     def _resting(self, damage):
         return (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
@@ -62,8 +65,19 @@ class FreeBodies:
 
         if not len(broken):
             return np.zeros(0, np.int64)
-        return free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,
-                              broken, self._load, everywhere)
+        if everywhere:
+            return free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,
+                                  broken, self._load, everywhere)
+        # The pins depend on which bonds are broken only (mechanisms.hinged_modes).
+        key = (broken.tobytes(), np.flatnonzero(damage >= 1.0).tobytes(), held.tobytes())
+        pins = self._local.pop(key, None)
+        if pins is None:
+            pins = free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,
+                                  broken, self._load, everywhere)
+            if len(self._local) >= LOCAL_SEARCHES_KEPT:
+                self._local.pop(next(iter(self._local)))
+        self._local[key] = pins
+        return pins
 
     def update(self, d, contacts, before):
         """After a change of ``contacts`` (from damage ``before``) to ``d``: new free bodies
