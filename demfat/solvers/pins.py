@@ -6,9 +6,10 @@ The pins of a factorisation are removed from K0 with the constraints. Those foun
 springs of stiffness k on their dofs S (``Reference.add_springs``), switched on and off
 through the low-rank updates, so that a free body forming and vanishing within a step (a
 tip's trials) costs no factorisation; the solver folds them into a new factorisation at the
-next commit (``ImplicitSolver.commit``). A spring does what fixing S does: with K N = 0 (the bodies' zero-energy modes, N_S invertible by the
-choice of S) and N^T f = 0 (they carry no load), (K + k E_S E_S^T) u = f projected on N gives
-N_S^T k u_S = 0, so u_S = 0 and K u = f: the same forces, whatever k > 0.
+next commit (``ImplicitSolver.commit``). A spring does what fixing S does: with K N = 0 (the
+bodies' zero-energy modes, N_S invertible by the choice of S) and N^T f = 0 (they carry no
+load), (K + k E_S E_S^T) u = f projected on N gives N_S^T k u_S = 0, so u_S = 0 and
+K u = f: the same forces, whatever k > 0.
 """
 
 import numpy as np
@@ -23,7 +24,8 @@ LOCAL_SEARCHES_KEPT = 64
 
 class FreeBodies:
     """The pins (full dofs) at the current damage, beyond the specimen's ``held`` dofs; ``load``
-    is the generalised load (N, N, N m / r). ``fixed_pins``: those of the initial damage."""
+    is the generalised load (N, N, N m / r); ``fixed_pins`` are those fixed in the solver's
+    factorisation, the others its springs."""
 
     def __init__(self, packing, kn, ks, load, held, damage):
         self._packing, self._kn, self._ks, self._load = packing, kn, ks, load
@@ -40,6 +42,7 @@ class FreeBodies:
         self._local = {}  # the searches around new broken bonds, the last used last
 
     def _resting(self, damage):
+        """The broken bonds at ``damage``, as a mask: those the pins, if any, may rest on."""
         return (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
 
     def fixed(self):
