@@ -65,7 +65,8 @@ class ImplicitSolver:
         self._m = len(damage)
         self._bodies = FreeBodies(packing, self._kn, self._ks, self._load, held, damage)
         #: stiffness of the pins' springs (N/m): a bond's, for a well-conditioned update
-        self._spring_k = float(np.median(self._kn)) if self._m else 1.0
+        positive = self._kn[self._kn > 0.0]
+        self._spring_k = float(np.median(positive)) if len(positive) else 1.0
         self._springs: dict[int, int] = {}  # full dof -> its spring's id (Reference)
         self._refolded = False  # factorised again since the construction
         self._factorise(damage)
