@@ -287,41 +287,17 @@ def test_implicit_solver_restored_bit_for_bit(tmp_path):
     assert not np.array_equal(one_by_one._base.g0, solver._base.g0)
 
 
-FOUR_CRACKS = """schema_version = 1
-[case]
-name = "four_cracks"
-[specimen]
-kind = "plate"
-width = 0.069761
-height = 0.069761
-thickness = 1.0
-crack_length = 0.01
-[packing]
-kind = "random"
-diameter = 0.001
-[material]
-E = 10e9
-nu = 0.2
-[paris]
-C = 1e-12
-M = 1.25
-[loading]
-sigma = 1e6
-[fatigue]
-a_rel_max = 5.0
-""" + "".join(f"[[crack]]\nstart = [{x0}, {y0}]\nend = [{x1}, {y1}]\ntips = 2\n" for x0, y0, x1, y1 in [
-    (0.008780, 0.012440, 0.026101, 0.022440), (0.043661, 0.022440, 0.060981, 0.012440),
-    (0.008780, 0.047321, 0.026101, 0.057321), (0.043661, 0.057321, 0.060981, 0.047321)])
-
-
 @pytest.mark.slow
-def test_resumed_after_a_free_body_factorisation(tmp_path):
+def test_resumed_after_a_free_body_factorisation(tmp_path, monkeypatch):
     """The 5,000-disc plate of benchmarks/cracks.py, whose implicit solver factorises again
     for a free body before step 600: stopped there and resumed, the uninterrupted run bit
     for bit (before the checkpoint held that factorisation, the resumed run took another
     history)."""
+    monkeypatch.syspath_prepend(str(CASES.parent / "benchmarks"))
+    from cracks import case_text
+
     case = tmp_path / "four_cracks.toml"
-    case.write_text(FOUR_CRACKS)
+    case.write_text(case_text(5000))
     full = run_case(load_case(case), tmp_path / "full.h5")
     part = run_case(load_case(case), tmp_path / "part.h5", stop_after=600)
     assert part.status == "interrupted"
