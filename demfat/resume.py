@@ -86,4 +86,19 @@ def check_resumable(case, path):
         raise InputError(f"{path}: damaged loop state (solver {attrs.get('solver')!r}, "
                          f"{attrs['rows']} rows of {len(result.history['N'])}); it cannot be "
                          "resumed: rerun the case")
+    _check_factorisation(path, result, arrays)
     return result, arrays, attrs
+
+
+def _check_factorisation(path, result, arrays):
+    """An implicit solver's state written before it held the solver's factorisations (no
+    ``solver/fixed_pins``) can be resumed only where the run never factorised again for a
+    free body: its base then holds every contact whose damage differs from the initial."""
+    if "solver/base_ids" not in arrays or "solver/fixed_pins" in arrays:
+        return
+    initial = np.asarray(result.lattice["initial_damage"])
+    committed = np.asarray(arrays["solver/damage_base"])[:len(initial)]
+    if not np.isin(np.flatnonzero(committed != initial), arrays["solver/base_ids"]).all():
+        raise InputError(f"{path}: its loop state comes from a solver factorised again for "
+                         "a free body, which this format did not record; it cannot be "
+                         "resumed exactly: rerun the case")

@@ -177,6 +177,21 @@ def test_resume_to_another_file(stopped, tmp_path):
     assert not list(tmp_path.glob("*.partial")) and not list(tmp_path.glob("*.lock"))
 
 
+def test_a_state_written_before_the_pins_is_resumed(stopped, tmp_path):
+    """A state without the free bodies' datasets, of a run that never factorised again: its
+    continuation is still the uninterrupted run."""
+    case, tmp = stopped
+    part = _changed(tmp / "part.h5", tmp_path, _without_pins)
+    assert run_case(load_case(case), resume=part).status == "complete"
+    assert_same_run(tmp / "done.h5", part)
+
+
+def _without_pins(path):
+    with h5py.File(path, "r+") as f:
+        for name in ("fixed_pins", "pins", "pin_bonds", "spring_dofs"):
+            del f["state/solver"][name]
+
+
 def _changed(path, tmp_path, edit):
     out = tmp_path / path.name
     shutil.copyfile(path, out)
@@ -206,6 +221,17 @@ def _rows_missing(path):
             ds.resize(3, axis=0)
 
 
+def _before_the_pins(path):
+    """A state as written before the solver's factorisations were kept in it, of a run that
+    had factorised again for a free body: a committed change not in the base."""
+    _without_pins(path)
+    with h5py.File(path, "r+") as f:
+        solver = f["state/solver"]
+        outside = np.setdiff1d(np.flatnonzero(solver["damage_base"][()] == 0.0),
+                               solver["base_ids"][()])[0]
+        solver["damage_base"][outside] = 1.0
+
+
 def _truncated(path):
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
@@ -218,7 +244,9 @@ def _truncated(path):
     (_failed, r"the run failed"),
     (_rows_missing, r"damaged loop state \(solver 'implicit', 6 rows of 3\)"),
     (_truncated, r"damaged result|not an HDF5 file"),
-], ids=["complete", "no-state", "half-written-state", "failed", "rows-missing", "damaged"])
+    (_before_the_pins, r"factorised again for a free body, which this format did not"),
+], ids=["complete", "no-state", "half-written-state", "failed", "rows-missing", "damaged",
+        "before-the-pins"])
 def test_refused_results(stopped, tmp_path, edit, needle):
     """One line, exit 2, the result unchanged."""
     case, tmp = stopped
