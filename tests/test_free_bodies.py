@@ -36,6 +36,14 @@ def bonds_of(packing, discs):
     return np.flatnonzero(np.isin(packing.contacts, discs).any(axis=1))
 
 
+def broken_solver(sp, bonds):
+    """The implicit solver of ``sp`` with ``bonds`` broken and committed."""
+    solver = ImplicitSolver.for_specimen(sp)
+    solver.set_damage(bonds, 1.0)
+    solver.commit()
+    return solver
+
+
 def reaction_ratio(solver, sp):
     return np.abs(solver.reactions()).max() / np.abs(sp.load).max()
 
@@ -46,9 +54,7 @@ def test_a_disc_cut_loose_is_fixed_as_explicit_constraints_would(plate_factory):
     sp = plate_factory(4e-3)
     particle = 5 * 25 + 7
     loose = bonds_of(sp.packing, [particle])
-    solver = ImplicitSolver.for_specimen(sp)
-    solver.set_damage(loose, 1.0)
-    solver.commit()
+    solver = broken_solver(sp, loose)
     assert solver.pinned.tolist() == [[particle, 0], [particle, 1], [particle, 2]]
     damage = sp.damage0.copy()
     damage[loose] = 1.0
@@ -104,9 +110,7 @@ def test_a_tip_toggling_a_free_body_costs_no_factorisation(random_plate, monkeyp
     sp, disc = random_plate
     pk = sp.packing
     bonds = bonds_of(pk, [disc])
-    solver = ImplicitSolver.for_specimen(sp)
-    solver.set_damage(bonds[2:], 1.0)
-    solver.commit()
+    solver = broken_solver(sp, bonds[2:])
     built = []
     real = implicit.Reference
     monkeypatch.setattr(implicit, "Reference", lambda *a: built.append(1) or real(*a))
@@ -201,9 +205,7 @@ def test_a_checkpoint_after_a_free_body_restores_bit_for_bit(random_plate, sprin
     sp, disc = random_plate
     pk = sp.packing
     bonds = bonds_of(pk, [disc])
-    solver = ImplicitSolver.for_specimen(sp)
-    solver.set_damage(bonds[1:], 1.0)
-    solver.commit()
+    solver = broken_solver(sp, bonds[1:])
     second = int(np.argmin(((pk.positions - pk.positions[disc] - [0.004, 0.0]) ** 2).sum(1)))
     others = bonds_of(pk, [second])
     solver.set_damage(others[2:], 1.0)
@@ -254,9 +256,7 @@ def test_the_pins_depend_on_the_broken_bonds_only_and_a_repeated_search_is_remem
     calls = []
     real = mechanisms.free_body_dofs
     monkeypatch.setattr(mechanisms, "free_body_dofs", lambda *a: calls.append(1) or real(*a))
-    solver = ImplicitSolver.for_specimen(sp)
-    solver.set_damage(bonds[2:], 1.0)
-    solver.commit()
+    solver = broken_solver(sp, bonds[2:])
     calls.clear()
     for value in (1.0, 0.5, 1.0, 0.5, 1.0):
         solver.set_damage(bonds[1:2], value)

@@ -16,10 +16,9 @@ import numpy as np
 
 from demfat.bond_graph import bond_graph
 
-#: Whole-packing searches remembered (the oldest forgotten first).
-SEARCHES_KEPT = 8
-#: Searches around newly broken bonds remembered (a tip's trials repeat them within a step).
-LOCAL_SEARCHES_KEPT = 64
+#: Searches remembered, the least recently used forgotten first (a tip whose trials go to
+#: D = 1 and back repeats the same few within a step).
+SEARCHES_KEPT = 64
 
 
 class FreeBodies:
@@ -31,15 +30,12 @@ class FreeBodies:
         self._packing, self._kn, self._ks, self._load = packing, kn, ks, load
         self.held = held
         self._graph = bond_graph(packing.contacts, packing.n_particles)
+        self._searched = {}  # the searches' pins by what they depend on, the last used last
         self.pins = self._search(damage, held, np.flatnonzero(damage >= 1.0), everywhere=True)
         #: the pins fixed in the factorisation (removed from K0)
         self.fixed_pins = self.pins
         #: broken bonds the pins may rest on: those broken when the pins last changed
         self.pin_bonds = self._resting(damage)
-        #: pins of the whole-packing searches, by the set of broken bonds they were made for
-        #: (a tip whose trials go to D = 1 and back repeats the same two)
-        self._searched = {}
-        self._local = {}  # the searches around new broken bonds, the last used last
 
     def _resting(self, damage):
         """The broken bonds at ``damage``, as a mask: those the pins, if any, may rest on."""
@@ -68,18 +64,16 @@ class FreeBodies:
 
         if not len(broken):
             return np.zeros(0, np.int64)
-        if everywhere:
-            return free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,
-                                  broken, self._load, everywhere)
         # The pins depend on which bonds are broken only (mechanisms.hinged_modes).
-        key = (broken.tobytes(), np.flatnonzero(damage >= 1.0).tobytes(), held.tobytes())
-        pins = self._local.pop(key, None)
+        key = (everywhere, broken.tobytes(), np.flatnonzero(damage >= 1.0).tobytes(),
+               held.tobytes())
+        pins = self._searched.pop(key, None)
         if pins is None:
             pins = free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,
                                   broken, self._load, everywhere)
-            if len(self._local) >= LOCAL_SEARCHES_KEPT:
-                self._local.pop(next(iter(self._local)))
-        self._local[key] = pins
+            if len(self._searched) >= SEARCHES_KEPT:
+                self._searched.pop(next(iter(self._searched)))
+        self._searched[key] = pins
         return pins
 
     def update(self, d, contacts, before):
@@ -87,13 +81,7 @@ class FreeBodies:
         where they reached D = 1, or pins that no longer hold where a bond they may rest on
         healed. True if the pins changed (their springs are then to be set anew)."""
         if (self.pin_bonds[contacts] & (d[contacts] < 1.0)).any():  # search anew
-            broken = np.flatnonzero(d >= 1.0)
-            pins = self._searched.get(broken.tobytes())
-            if pins is None:
-                pins = self._search(d, self.held, broken, everywhere=True)
-                if len(self._searched) >= SEARCHES_KEPT:
-                    self._searched.pop(next(iter(self._searched)))
-                self._searched[broken.tobytes()] = pins
+            pins = self._search(d, self.held, np.flatnonzero(d >= 1.0), everywhere=True)
         else:
             new = contacts[(d[contacts] >= 1.0) & (before < 1.0)]
             if not len(new):
