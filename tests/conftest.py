@@ -22,23 +22,31 @@ _warming = None
 
 
 def pytest_sessionstart(session):
-    """Where numba's cache lacks the relaxation kernels, compile them in a second process
-    (tests/warm_kernels.py) while the tests run on the first core; it imports the demfat
-    this process imports (numba keys its cache by the source file)."""
+    """Every process the tests start imports the demfat this one imports (the checkout, not
+    an installed copy): numba keys its cache by the source file, so a process importing
+    another copy would compile every kernel again. Where numba's cache lacks the relaxation
+    kernels, a second process (tests/warm_kernels.py) compiles them while the tests run on
+    the first core."""
     global _warming
     import demfat
     from demfat import relaxation
     from demfat.ahead import cached
 
+    package_root = Path(demfat.__file__).resolve().parents[1]
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        [str(package_root)] + [p for p in [os.environ.get("PYTHONPATH")] if p])
     if all(cached(getattr(relaxation, name)) for name in dir(relaxation)
            if name.startswith("relax_")):
         return
-    package_root = Path(demfat.__file__).resolve().parents[1]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(package_root)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
     _warming = subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py")],
-                                env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The tests marked ``explicit`` run last, in their order, by when the second process has
+    cached the relaxation kernels they load."""
+    items.sort(key=lambda item: item.get_closest_marker("explicit") is not None)
 
 
 def pytest_sessionfinish(session):

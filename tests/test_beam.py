@@ -110,6 +110,7 @@ def test_beam_statics_and_checkerboard_mode():
     assert mode[3 * theta_p + 2] != 0  # the fourth constraint excludes it
 
 
+@pytest.mark.explicit
 def test_explicit_solver_agrees_on_a_small_beam():
     """The explicit solver honours supports that carry reactions: the intact load-point
     deflection of a 12 x 32 beam agrees with the implicit solve to 2e-8 (measured 7.0e-9)."""

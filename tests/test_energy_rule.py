@@ -106,6 +106,7 @@ def test_a_break_that_leaves_a_disc_hanging_releases_what_pinning_it_does(random
             assert energy > 0 and energy == pytest.approx(direct, rel=2.5e-10, abs=0)
 
 
+@pytest.mark.explicit
 def test_explicit_break_energy_agrees_with_the_implicit(random_plate):
     """The explicit solver's trial relaxations give the same energies (tolerance 1e-10;
     measured 1.5e-9 relative) and leave its state as it was."""

@@ -11,6 +11,8 @@ from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.solvers.explicit import ExplicitSolver
 from demfat.solvers.implicit import ImplicitSolver
 
+pytestmark = pytest.mark.explicit
+
 
 @pytest.fixture(scope="module")
 def plate_d4():

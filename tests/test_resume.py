@@ -82,7 +82,8 @@ def stop_and_resume(case_path, tmp_path, fraction):
 @pytest.mark.parametrize("sections, fraction", [
     ({}, 0.5),  # consistent scheme, step by step
     ({"fatigue": {"scheme": "paper"}}, 0.95),  # compiled steps; the state after a flush
-    ({"solver": {"kind": "explicit"}}, 0.5),  # the warm start of dynamic relaxation
+    pytest.param({"solver": {"kind": "explicit"}}, 0.5,  # the warm start of dynamic relaxation
+                 marks=pytest.mark.explicit),
     ({"output": {"frames": 2}}, 0.6),  # frames before and after the stop
     ({"loading": {"block": [{"cycles": 10, "max": 1e6, "R": 0.0},  # spectrum blocks
                             {"cycles": 10, "max": 0.7e6, "R": 0.0}]}}, 0.5),

@@ -10,12 +10,11 @@ from demfat.solvers.explicit import ExplicitSolver
 from demfat.specimen import outline, plate
 
 D = 4e-3
-#: (damping, threads), the fast tests' first: they use the three one-thread kernels and the
-#: two-thread local one, the slow tests the other two. The adaptive one-thread kernel, which
-#: tests/test_beam.py needs within seconds of the start, comes last: the suite compiles it
-#: itself meanwhile.
-NEEDED = (("local", 1), ("viscous", 1), ("local", 2), ("viscous", 2), ("adaptive", 2),
-          ("adaptive", 1))
+#: (damping, threads): the fast tests' first (the default adaptive one-thread kernel, then
+#: the other one-thread kernels and the two-thread local one; conftest.py runs the tests
+#: that use them last), the slow tests' after.
+NEEDED = (("adaptive", 1), ("local", 1), ("viscous", 1), ("local", 2), ("adaptive", 2),
+          ("viscous", 2))
 
 
 def main():
