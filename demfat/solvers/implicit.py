@@ -54,10 +54,10 @@ class ImplicitSolver:
         self._packing = packing
         self._kn = np.asarray(kn, float)
         self._ks = np.asarray(ks, float)
-        n_p = packing.n_particles
         # scale = d(physical dof)/d(solver dof): 1 for u_x, u_y and 1/r for theta = phi / r;
         # generalised forces are physical ones times scale (M -> M / r).
-        self._scale = np.column_stack([np.ones(n_p), np.ones(n_p), 1.0 / packing.radii]).ravel()
+        self._scale = np.column_stack([np.ones(packing.n_particles), np.ones(packing.n_particles),
+                                       1.0 / packing.radii]).ravel()
         self._load = np.asarray(load, float).ravel() * self._scale  # moments M -> M / r
         self._measure = np.asarray(measure, float).ravel() * self._scale
         held = np.unique(3 * constraints[:, 0] + constraints[:, 1])  # the specimen's
@@ -69,25 +69,13 @@ class ImplicitSolver:
         self._spring_k = float(np.median(positive)) if len(positive) else 1.0
         self._springs: dict[int, int] = {}  # full dof -> its spring's id (Reference)
         self._refolded = False  # factorised again since the construction
-        self._factorise(damage)
+        _factorise(self, damage)
 
     @property
     def pinned(self) -> np.ndarray:
         """(k, 2) (particle, dof) pairs the solver fixed to remove free bodies."""
         pins = self._bodies.pins
         return np.column_stack([pins // 3, pins % 3])
-
-    def _factorise(self, damage):
-        """Factorise K(damage) with the specimen's constraints and the free-body pins fixed
-        (``FreeBodies.fixed_pins``); the base of the updates starts empty at that damage, with
-        no spring."""
-        self._springs = {}
-        self._ref = Reference(self._packing, self._kn, self._ks, self._load, self._measure,
-                              self._bodies.fixed(), damage)
-        self._d = self._ref.d0.copy()
-        self._base = Base(self._ref)
-        self._active = ActiveUpdate(self._ref, self._base)
-        self._field = Field(self._ref, self._base, self._active)
 
     @classmethod
     def for_specimen(cls, specimen):
@@ -137,12 +125,7 @@ class ImplicitSolver:
         """Back to a ``checkpoint`` of a solver built for the same specimen (at its initial
         damage, nothing committed): the springs, G0, its factorisation and x_b are those of
         the run that was checkpointed, bit for bit."""
-        _restore_pins(self, state)
-        rebuild_base(self._base, self._active, state)
-        self._d = np.array(state["damage"], float)
-        self._base.factor()
-        self._active.reset(dict.fromkeys(np.asarray(state["active"], np.int64).tolist()))
-        self._state_changed()
+        _restore(self, state)
 
     def _state_changed(self):
         """Forget what was solved at the previous damage (the active update, the partial
@@ -246,12 +229,25 @@ def _positions(ids, contacts):
     return at if (ids[at] == contacts).all() else None
 
 
+def _factorise(solver, damage):
+    """Factorise K(damage) with the specimen's constraints and the free-body pins fixed
+    (``FreeBodies.fixed_pins``); the base of the updates starts empty at that damage, with
+    no spring."""
+    solver._springs = {}
+    solver._ref = Reference(solver._packing, solver._kn, solver._ks, solver._load,
+                            solver._measure, solver._bodies.fixed(), damage)
+    solver._d = solver._ref.d0.copy()
+    solver._base = Base(solver._ref)
+    solver._active = ActiveUpdate(solver._ref, solver._base)
+    solver._field = Field(solver._ref, solver._base, solver._active)
+
+
 def _refold(solver):
     """A new factorisation at the current damage with every pin fixed in it: the springs
     and the base start anew."""
     solver._bodies.fixed_pins = solver._bodies.pins
     solver._refolded = True
-    solver._factorise(solver._d[:solver._m].copy())
+    _factorise(solver, solver._d[:solver._m].copy())
 
 
 def _set_springs(solver):
@@ -280,13 +276,24 @@ def _add_springs(solver, dofs):
     solver._base.damage = np.concatenate([solver._base.damage, off])
 
 
+def _restore(solver, state):
+    """``ImplicitSolver.restore``: the pins and springs, then the base, its damage and the
+    active contacts of the checkpoint ``state``."""
+    _restore_pins(solver, state)
+    rebuild_base(solver._base, solver._active, state)
+    solver._d = np.array(state["damage"], float)
+    solver._base.factor()
+    solver._active.reset(dict.fromkeys(np.asarray(state["active"], np.int64).tolist()))
+    solver._state_changed()
+
+
 def _restore_pins(solver, state):
     """The factorisation (where the run factorised again for a free body), the pins and the
     springs of a ``checkpoint``, before its base is rebuilt."""
     if "reference_damage" in state:
         solver._bodies.fixed_pins = np.asarray(state["fixed_pins"], np.int64)
         solver._refolded = True
-        solver._factorise(np.array(state["reference_damage"], float))
+        _factorise(solver, np.array(state["reference_damage"], float))
     if "pins" in state:
         solver._bodies.restore(state["fixed_pins"], state["pins"], state["pin_bonds"])
     _add_springs(solver, np.asarray(state.get("spring_dofs", ()), np.int64).tolist())
