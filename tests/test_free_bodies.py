@@ -6,6 +6,8 @@ pins only remove unloaded zero-energy modes. Measured: 5.7e-12 (square) and 7.2e
 of the largest disc load; the tolerances are three times that.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -196,35 +198,103 @@ def test_the_search_from_broken_bonds_agrees_with_the_components_of_the_whole_gr
     assert found > 20
 
 
-@pytest.mark.parametrize("spring_on", [False, True], ids=["refactorised", "spring"])
-def test_a_checkpoint_after_a_free_body_restores_bit_for_bit(random_plate, spring_on):
-    """A disc left on one bond and committed (a new factorisation with its pin fixed), then,
-    with ``spring_on``, a second disc left on one bond (a spring, not committed): a fresh
-    solver restored from the checkpoint has the same factorisation damage, pins, springs, G0
-    and equilibrium, bit for bit, and goes on the same."""
+@pytest.mark.parametrize("state", ["pending", "refactorised", "spring"])
+def test_a_checkpoint_after_a_free_body_restores_bit_for_bit(random_plate, state):
+    """A disc left on one bond and committed: its pin a spring, a factorisation with it fixed
+    under way ("pending"); ``refold.LAG`` commits later that factorisation in use
+    ("refactorised"); then a second disc left on one bond, a spring not committed
+    ("spring"). A fresh solver restored from a checkpoint in each state has the same
+    factorisation damage, pins, springs, G0 and equilibrium, bit for bit, and goes on the
+    same, through its own switch to the pending factorisation too."""
+    from demfat.solvers import refold
+
     sp, disc = random_plate
     pk = sp.packing
     bonds = bonds_of(pk, [disc])
     solver = broken_solver(sp, bonds[1:])
+    assert solver._pending is not None and not solver._refolded
     second = int(np.argmin(((pk.positions - pk.positions[disc] - [0.004, 0.0]) ** 2).sum(1)))
     others = bonds_of(pk, [second])
     solver.set_damage(others[2:], 1.0)
     solver.commit()
-    if spring_on:
+    if state != "pending":
+        for _ in range(refold.LAG):
+            solver.commit()
+        assert solver._pending is None and solver._refolded
+    if state == "spring":
         solver.set_damage(others[1:2], 1.0)
         assert len(solver._bodies.springs()) == 1
     restored = ImplicitSolver.for_specimen(sp)
     restored.restore(solver.checkpoint())
-    assert np.array_equal(solver._ref.d0, restored._ref.d0)
-    assert np.array_equal(solver.pinned, restored.pinned)
-    for name in ("g0", "rb", "damage"):
-        assert np.array_equal(getattr(solver._base, name), getattr(restored._base, name)), name
+
+    def assert_same():
+        assert np.array_equal(solver._ref.d0, restored._ref.d0)
+        assert np.array_equal(solver.pinned, restored.pinned)
+        for name in ("g0", "rb", "damage"):
+            assert np.array_equal(getattr(solver._base, name), getattr(restored._base, name))
+
+    assert_same()
+    if state == "pending":
+        for s in (solver, restored):
+            for _ in range(refold.LAG):
+                s.commit()
+            assert s._pending is None and s._refolded
+        assert_same()
     query = np.concatenate([bonds[:1], others[:1]])
     for s in (solver, restored):
         s.set_damage(others[:1], 0.5)
     assert restored.delta_bar() == solver.delta_bar()
     for x, y in zip(solver.contact_displacements(query), restored.contact_displacements(query)):
         assert np.array_equal(x, y)
+
+
+def test_the_factorisation_for_a_free_body_is_taken_at_a_count_of_commits(random_plate,
+                                                                           monkeypatch):
+    """The factorisation started for a disc left on one bond replaces K0 at the
+    ``refold.LAG``-th commit after, not when its thread ends: with the thread held back
+    0.3 s the solver's factorisation, base and equilibrium are bit for bit those of a
+    solver whose thread was not; before that commit K0 is the initial one."""
+    import time
+
+    from demfat.solvers import refold
+
+    sp, disc = random_plate
+    bonds = bonds_of(sp.packing, [disc])
+    quick = broken_solver(sp, bonds[1:])
+    real = refold.Reference
+    monkeypatch.setattr(refold, "Reference",
+                        lambda *a: time.sleep(0.3) or real(*a))
+    slow = broken_solver(sp, bonds[1:])
+    initial = ImplicitSolver.for_specimen(sp)._ref.d0
+    for k in range(refold.LAG):
+        for s in (quick, slow):
+            assert np.array_equal(s._ref.d0[:len(initial)], initial) and s._pending is not None
+            s.commit()
+    for s in (quick, slow):
+        assert s._pending is None and s._ref.d0[bonds[1:]].min() == 1.0
+    for name in ("g0", "rb", "damage"):
+        assert np.array_equal(getattr(quick._base, name), getattr(slow._base, name))
+    assert quick.delta_bar() == slow.delta_bar()
+
+
+def test_a_factorisation_whose_pin_no_longer_holds_is_dropped(random_plate):
+    """A disc left on one bond, committed (a factorisation with its pin under way), then one
+    of its bonds restored: the pin goes, and at the due commit the factorisation is dropped,
+    K0 unchanged; delta_bar within 1e-12 of a solver built at that damage."""
+    from demfat.solvers import refold
+
+    sp, disc = random_plate
+    bonds = bonds_of(sp.packing, [disc])
+    solver = broken_solver(sp, bonds[1:])
+    assert len(solver._bodies.springs()) == 1
+    solver.set_damage(bonds[1:2], 0.0)
+    assert not len(solver._bodies.springs())
+    for _ in range(refold.LAG):
+        solver.commit()
+    assert solver._pending is None and not solver._refolded
+    fresh = ImplicitSolver.for_specimen(
+        dataclasses.replace(sp, damage0=solver.damage()))
+    assert solver.delta_bar() == pytest.approx(fresh.delta_bar(), rel=1e-12, abs=0)
 
 
 def test_the_pins_depend_on_the_broken_bonds_only_and_a_repeated_search_is_remembered(

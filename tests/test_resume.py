@@ -317,21 +317,23 @@ def test_implicit_solver_restored_bit_for_bit(tmp_path):
 
 
 @pytest.mark.slow
-def test_resumed_after_a_free_body_factorisation(tmp_path, monkeypatch):
-    """The 5,000-disc plate of benchmarks/cracks.py, whose implicit solver factorises again
-    for a free body before step 600: stopped there and resumed, the uninterrupted run bit
-    for bit (before the checkpoint held that factorisation, the resumed run took another
-    history)."""
+@pytest.mark.parametrize("stop, held", [(600, "pending_damage"), (1300, "reference_damage")],
+                         ids=["under-way", "factorised"])
+def test_resumed_after_a_free_body_factorisation(tmp_path, monkeypatch, stop, held):
+    """The 5,000-disc plate of benchmarks/cracks.py, whose implicit solver starts a
+    factorisation for a free body at step 386 and takes it at step 1,182: stopped while it
+    is under way (600) or after (1,300) and resumed, the uninterrupted run bit for bit
+    (before the checkpoint held the factorisation, the resumed run took another history)."""
     monkeypatch.syspath_prepend(str(CASES.parent / "benchmarks"))
     from cracks import case_text
 
     case = tmp_path / "four_cracks.toml"
     case.write_text(case_text(5000))
     full = run_case(load_case(case), tmp_path / "full.h5")
-    part = run_case(load_case(case), tmp_path / "part.h5", stop_after=600)
+    part = run_case(load_case(case), tmp_path / "part.h5", stop_after=stop)
     assert part.status == "interrupted"
     with h5py.File(tmp_path / "part.h5", "r") as f:
-        assert "reference_damage" in f["state/solver"]
+        assert held in f["state/solver"]
     resumed = run_case(load_case(case), resume=tmp_path / "part.h5")
     assert (resumed.status, resumed.steps) == (full.status, full.steps)
     assert_same_run(tmp_path / "full.h5", tmp_path / "part.h5")

@@ -25,7 +25,8 @@ first order.
 Degrees of freedom are (u_x, u_y, phi = r theta) per particle, constrained ones removed.
 The parts: K0 and the contact vectors (``reference``), the base (``low_rank``), the active
 update and the field (``active``), the free-body pins (``pins``: fixed in K0, or springs in
-the updates until a commit), the state saved for ``--resume`` (``checkpoint``);
+the updates until a factorisation with them fixed replaces K0: ``refold``), the state saved
+for ``--resume`` (``checkpoint``);
 ``ImplicitSolver`` composes them behind the Solver protocol.
 """
 
@@ -34,12 +35,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from demfat.contact import stiffness_triplets
-from demfat.solvers.active import ActiveUpdate, Field
 from demfat.solvers.breaks import flexibilities, released_energies
 from demfat.solvers.checkpoint import checkpoint, rebuild_base
-from demfat.solvers.low_rank import Base
 from demfat.solvers.pins import FreeBodies
 from demfat.solvers.reference import Reference
+from demfat.solvers.refold import (add_springs, install, pending_state, restore_pending,
+                                   set_springs, start_refold, take_refold)
 
 
 class ImplicitSolver:
@@ -69,6 +70,7 @@ class ImplicitSolver:
         self._spring_k = float(np.median(positive)) if len(positive) else 1.0
         self._springs: dict[int, int] = {}  # full dof -> its spring's id (Reference)
         self._refolded = False  # factorised again since the construction
+        self._pending = None  # a factorisation under way (``demfat.solvers.refold``)
         _factorise(self, damage)
 
     @property
@@ -95,17 +97,15 @@ class ImplicitSolver:
             if self._bodies.released():  # a pin of K0 no longer holds: K0 itself changes
                 _refold(self)
                 return
-            contacts = np.concatenate([contacts, _set_springs(self)])
+            contacts = np.concatenate([contacts, set_springs(self)])
         self._active.track(contacts, self._d)
 
     def commit(self):
         """Move every damage change into the base (x_b = the current equilibrium); check the
-        base for singularity. Costs the base's capacitance factorisation, no full solve;
-        where pins are springs (new free bodies), a new factorisation with them fixed, which
-        also empties the base."""
-        if len(self._bodies.springs()):
-            _refold(self)
-            return
+        base for singularity. Costs the base's capacitance factorisation, no full solve.
+        Where pins are springs (new free bodies), a factorisation with them fixed starts in a
+        worker thread, to replace K0 at a later commit (``demfat.solvers.refold``)."""
+        take_refold(self)
         if self._active.contacts:
             self._active.state(self._d)
             self._base.absorb(self._active, self._d)
@@ -113,13 +113,14 @@ class ImplicitSolver:
         self._active.reset({})
         self._state_changed()
         self._base.factor()
+        start_refold(self)
 
     def checkpoint(self):
         """What the solver carries between steps, as arrays (``demfat.solvers.checkpoint``);
         ``restore`` rebuilds the same arithmetic from them."""
-        return checkpoint(self._d, self._base, self._active.contacts, self._bodies,
-                          self._ref.spring_dofs, self._ref.d0[:self._m] if self._refolded
-                          else None)
+        return dict(checkpoint(self._d, self._base, self._active.contacts, self._bodies,
+                               self._ref.spring_dofs, self._ref.d0[:self._m] if self._refolded
+                               else None), **pending_state(self))
 
     def restore(self, state):
         """Back to a ``checkpoint`` of a solver built for the same specimen (at its initial
@@ -231,49 +232,19 @@ def _positions(ids, contacts):
 
 def _factorise(solver, damage):
     """Factorise K(damage) with the specimen's constraints and the free-body pins fixed
-    (``FreeBodies.fixed_pins``); the base of the updates starts empty at that damage, with
-    no spring."""
-    solver._springs = {}
-    solver._ref = Reference(solver._packing, solver._kn, solver._ks, solver._load,
-                            solver._measure, solver._bodies.fixed(), damage)
-    solver._d = solver._ref.d0.copy()
-    solver._base = Base(solver._ref)
-    solver._active = ActiveUpdate(solver._ref, solver._base)
-    solver._field = Field(solver._ref, solver._base, solver._active)
+    (``FreeBodies.fixed_pins``) and ``install`` it."""
+    install(solver, Reference(solver._packing, solver._kn, solver._ks, solver._load,
+                              solver._measure, solver._bodies.fixed(), damage))
 
 
 def _refold(solver):
-    """A new factorisation at the current damage with every pin fixed in it: the springs
-    and the base start anew."""
+    """A new factorisation at the current damage with every pin fixed in it, at once (a pin
+    of K0 no longer holds): the springs and the base start anew, a pending factorisation
+    is dropped."""
+    solver._pending = None
     solver._bodies.fixed_pins = solver._bodies.pins
     solver._refolded = True
     _factorise(solver, solver._d[:solver._m].copy())
-
-
-def _set_springs(solver):
-    """The springs on the pins that are not fixed in K0 on (D = 1), the others off: the
-    ids of those changed (``demfat.solvers.pins``)."""
-    on = solver._bodies.springs().tolist()
-    _add_springs(solver, [dof for dof in on if dof not in solver._springs])
-    on = set(on)
-    changed = []
-    for dof, c in solver._springs.items():
-        value = 1.0 if dof in on else 0.0
-        if solver._d[c] != value:
-            solver._d[c] = value
-            changed.append(c)
-    return np.array(changed, np.int64)
-
-
-def _add_springs(solver, dofs):
-    """New springs (off) on the full dofs ``dofs``, in order."""
-    if not len(dofs):
-        return
-    ids = solver._ref.add_springs(dofs, solver._spring_k)
-    solver._springs.update(zip(dofs, ids.tolist()))
-    off = np.zeros(len(dofs))
-    solver._d = np.concatenate([solver._d, off])
-    solver._base.damage = np.concatenate([solver._base.damage, off])
 
 
 def _restore(solver, state):
@@ -285,6 +256,7 @@ def _restore(solver, state):
     solver._base.factor()
     solver._active.reset(dict.fromkeys(np.asarray(state["active"], np.int64).tolist()))
     solver._state_changed()
+    restore_pending(solver, state)
 
 
 def _restore_pins(solver, state):
@@ -296,7 +268,7 @@ def _restore_pins(solver, state):
         _factorise(solver, np.array(state["reference_damage"], float))
     if "pins" in state:
         solver._bodies.restore(state["fixed_pins"], state["pins"], state["pin_bonds"])
-    _add_springs(solver, np.asarray(state.get("spring_dofs", ()), np.int64).tolist())
+    add_springs(solver, np.asarray(state.get("spring_dofs", ()), np.int64).tolist())
 
 
 def support_reactions(solver):

@@ -5,8 +5,9 @@ bodies the broken bonds cut loose do not make the stiffness singular (the search
 The pins of a factorisation are removed from K0 with the constraints. Those found later are
 springs of stiffness k on their dofs S (``Reference.add_springs``), switched on and off
 through the low-rank updates, so that a free body forming and vanishing within a step (a
-tip's trials) costs no factorisation; the solver folds them into a new factorisation at the
-next commit (``ImplicitSolver.commit``). A spring does what fixing S does: with K N = 0 (the
+tip's trials) costs no factorisation; a factorisation with them fixed is built in a worker
+thread from the commit that leaves them, and replaces K0 some commits later
+(``demfat.solvers.refold``). A spring does what fixing S does: with K N = 0 (the
 bodies' zero-energy modes, N_S invertible by the choice of S) and N^T f = 0 (they carry no
 load), (K + k E_S E_S^T) u = f projected on N gives N_S^T k u_S = 0, so u_S = 0 and
 K u = f: the same forces, whatever k > 0.
@@ -41,11 +42,12 @@ class FreeBodies:
         """The broken bonds at ``damage``, as a mask: those the pins, if any, may rest on."""
         return (damage >= 1.0) if len(self.pins) else np.zeros(len(damage), bool)
 
-    def fixed(self):
-        """Mask of the full dofs fixed in a factorisation: held or ``fixed_pins``."""
+    def fixed(self, pins=None):
+        """Mask of the full dofs fixed in a factorisation: held or ``pins`` (default
+        ``fixed_pins``)."""
         fixed = np.zeros(3 * self._packing.n_particles, bool)
         fixed[self.held] = True
-        fixed[self.fixed_pins] = True
+        fixed[self.fixed_pins if pins is None else pins] = True
         return fixed
 
     def springs(self):
