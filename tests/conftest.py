@@ -44,8 +44,8 @@ def pytest_sessionstart(session):
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """The tests marked ``explicit`` run last, in their order, by when the second process has
-    cached the relaxation kernels they load."""
+    """The tests marked ``explicit`` run last (in their order): by then the second process
+    has cached the relaxation kernels they load."""
     items.sort(key=lambda item: item.get_closest_marker("explicit") is not None)
 
 
