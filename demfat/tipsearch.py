@@ -93,14 +93,8 @@ class TipSearch:
         """The contacts of ``cand`` whose centre-to-centre segment crosses one of ``gaps``."""
         if not len(gaps) or not len(cand):
             return cand[:0]
-        p, q = self.centres[cand, 0][:, None], self.centres[cand, 1][:, None]
-        g0, g1 = gaps[None, :, 0], gaps[None, :, 1]
-
-        def side(o, u, v):
-            return np.sign((u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
-                           - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0]))
-
-        hit = (side(p, q, g0) * side(p, q, g1) < 0) & (side(g0, g1, p) * side(g0, g1, q) < 0)
+        hit = segments_cross(self.centres[cand, 0][:, None], self.centres[cand, 1][:, None],
+                             gaps[None, :, 0], gaps[None, :, 1])
         return cand[hit.any(axis=1)]
 
     def next_tip(self, solver, damage, old, taken, direction=None, path=()):
@@ -203,6 +197,16 @@ class TipSearch:
         if new:
             memo.update(zip(new, solver.break_energy(np.array(new, np.int64)).tolist()))
         return np.array([memo[c] for c in cand.tolist()], float)
+
+
+def segments_cross(p, q, a, b):
+    """Whether the segments p-q and a-b (points (..., 2), broadcast) cross strictly: each
+    one's ends lie on opposite sides of the other's line."""
+    def side(o, u, v):
+        return np.sign((u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
+                       - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0]))
+
+    return (side(p, q, a) * side(p, q, b) < 0) & (side(a, b, p) * side(a, b, q) < 0)
 
 
 class ContactGrid:
