@@ -30,9 +30,15 @@ def rebuild_base(base, update, state):
         raise ValueError("restore needs a solver with nothing committed")
     ids, start = np.asarray(state["base_ids"], np.int64).tolist(), 0
     for size in np.asarray(state["base_batches"], np.int64).tolist():
-        batch = ids[start:start + size]
+        enter_base(base, update, ids[start:start + size])
         start += size
-        update.reset(dict.fromkeys(batch))
-        update.prepare()
-        base.extend(batch, range(size), update)
     base.damage = np.array(state["damage_base"], float)
+
+
+def enter_base(base, update, batch):
+    """The contacts ``batch`` into ``base`` as one batch, through the active ``update``'s
+    capacitance data (G_a, P; not its solve), which is left empty."""
+    update.reset(dict.fromkeys(batch))
+    update.prepare()
+    base.extend(batch, range(len(batch)), update)
+    update.reset({})

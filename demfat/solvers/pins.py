@@ -67,8 +67,8 @@ class FreeBodies:
         if not len(broken):
             return np.zeros(0, np.int64)
         # The pins depend on which bonds are broken only (mechanisms.hinged_modes).
-        key = (everywhere, broken.tobytes(), np.flatnonzero(damage >= 1.0).tobytes(),
-               held.tobytes())
+        every = b"" if everywhere else np.flatnonzero(damage >= 1.0).tobytes()  # = broken
+        key = (everywhere, broken.tobytes(), every, held.tobytes())
         pins = self._searched.pop(key, None)
         if pins is None:
             pins = free_body_dofs(self._packing, self._graph, self._kn, self._ks, damage, held,

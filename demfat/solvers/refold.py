@@ -17,6 +17,7 @@ import numpy as np
 
 from demfat.interrupt import Background
 from demfat.solvers.active import ActiveUpdate, Field
+from demfat.solvers.checkpoint import enter_base
 from demfat.solvers.low_rank import Base
 from demfat.solvers.reference import Reference
 
@@ -89,11 +90,7 @@ def take_refold(solver):
     changed = np.flatnonzero(damage != solver._ref.d0[:solver._m]).tolist()
     changed += set_springs(solver).tolist()
     if changed:
-        update = solver._active
-        update.reset(dict.fromkeys(changed))
-        update.prepare()
-        solver._base.extend(changed, range(len(changed)), update)
-        update.reset({})
+        enter_base(solver._base, solver._active, changed)
     solver._state_changed()
 
 
