@@ -280,7 +280,8 @@ def test_the_factorisation_for_a_free_body_is_taken_at_a_count_of_commits(random
 def test_a_factorisation_whose_pin_no_longer_holds_is_dropped(random_plate):
     """A disc left on one bond, committed (a factorisation with its pin under way), then one
     of its bonds restored: the pin goes, and at the due commit the factorisation is dropped,
-    K0 unchanged; delta_bar within 1e-12 of a solver built at that damage."""
+    K0 unchanged; delta_bar within 1.5e-14 of a solver built at that damage (measured
+    4.7e-15)."""
     from demfat.solvers import refold
 
     sp, disc = random_plate
@@ -294,7 +295,7 @@ def test_a_factorisation_whose_pin_no_longer_holds_is_dropped(random_plate):
     assert solver._pending is None and not solver._refolded
     fresh = ImplicitSolver.for_specimen(
         dataclasses.replace(sp, damage0=solver.damage()))
-    assert solver.delta_bar() == pytest.approx(fresh.delta_bar(), rel=1e-12, abs=0)
+    assert solver.delta_bar() == pytest.approx(fresh.delta_bar(), rel=1.5e-14, abs=0)
 
 
 def test_the_pins_depend_on_the_broken_bonds_only_and_a_repeated_search_is_remembered(
