@@ -8,14 +8,14 @@ shuffled, with its centres jittered and on the random packing of cases/plate_ran
 lattice's.
 
     python benchmarks/solvers.py [--threads 1 2] [--diameters 4 2] [--throughput 4 2 1]
-        [--orders 1]
+        [--orders 1] [--ratio max|mean]
 
 A contact-update is one contact's force (Eq. 1) evaluated from the state of its two particles
 and applied to both, once per sweep: contact-updates per second = n_contacts x sweeps / wall
 time of the relaxation kernel call (time.perf_counter around it; the particles' integration
 and the convergence checks run inside that time and are not counted separately; each contact
-counts once however many threads share the sweep). Throughput: equilibria from rest with local
-damping 0.7 to ratio 1e-5, repeated for at least ``--seconds`` and at least 3 times; best and
+counts once however many threads share the sweep). Throughput: equilibria from rest with adaptive
+damping to ratio 1e-5, repeated for at least ``--seconds`` and at least 3 times; best and
 median, and the gain of each thread count: the one-thread median kernel time over its median
 kernel time for the same equilibrium (every thread count takes the same sweeps), one block
 per thread even where the solver's default (at least 2,048 contacts per block) keeps one. The
@@ -97,10 +97,10 @@ def random_plate(d_mm, seed=0):
     return build_specimen(dataclasses.replace(case, packing=packing))
 
 
-def throughput(sp, threads, seconds, damping="adaptive", tolerance=1e-5):
+def throughput(sp, threads, seconds, damping="adaptive", tolerance=1e-5, ratio="max"):
     """(sweeps, best and median contact-updates / s) of repeated equilibria from rest."""
     solver = ExplicitSolver.for_specimen(sp, damping=damping, threads=threads,
-                                         min_block_contacts=0, tolerance=tolerance)
+                                         min_block_contacts=0, tolerance=tolerance, ratio=ratio)
     rates = []
     end = time.perf_counter() + seconds
     while time.perf_counter() < end or len(rates) < 3:
@@ -121,6 +121,8 @@ def main():
                         help="plate diameters (mm) of the square / shuffled / jittered rates")
     parser.add_argument("--fatigue-tolerance", type=float, default=1e-10,
                         help="explicit solver tolerance of the fatigue runs")
+    parser.add_argument("--ratio", choices=("max", "mean"), default="max",
+                        help="unbalanced-force ratio of every explicit solve")
     parser.add_argument("--seconds", type=float, default=2.0,
                         help="minimum timing per throughput entry")
     args = parser.parse_args()
@@ -136,7 +138,7 @@ def main():
             sp = _plate(d)
             base = None
             for threads in args.threads:
-                sweeps, best, median = throughput(sp, threads, args.seconds)
+                sweeps, best, median = throughput(sp, threads, args.seconds, ratio=args.ratio)
                 base = median if base is None else base
                 print(f"{d:5g} {sp.packing.n_particles:9d} {sp.packing.n_contacts:8d} "
                       f"{threads:7d} {sweeps:7d} {best / 1e6:11.1f} {median / 1e6:7.1f} "
@@ -149,7 +151,7 @@ def main():
         variants = (("square", sp), ("shuffled", shuffled(sp)), ("jittered", jittered(sp)),
                     ("random", random_plate(d)))
         for label, spec in variants:
-            sweeps, _, median = throughput(spec, 1, args.seconds)
+            sweeps, _, median = throughput(spec, 1, args.seconds, ratio=args.ratio)
             base = median if base is None else base
             print(f"{d:5g} {label:<9} {sweeps:7d} {median / 1e6:13.1f} {median / base:8.2f} "
                   f"{spec.packing.n_contacts:9d}", flush=True)
@@ -167,7 +169,7 @@ def main():
         for damping in args.dampings:
             for threads in args.threads:
                 make = lambda s: ExplicitSolver.for_specimen(s, damping=damping, threads=threads,
-                                                             tolerance=1e-5)
+                                                             tolerance=1e-5, ratio=args.ratio)
                 solver, t_exp = equilibrium(sp, make)
                 from_rest[damping] = solver.last_sweeps
                 rate = solver.last_sweeps * sp.packing.n_contacts / solver.last_seconds / 1e6
@@ -178,7 +180,8 @@ def main():
                     continue
                 # The consistent scheme works on differences of successive equilibria.
                 make_f = lambda s: ExplicitSolver.for_specimen(
-                    s, damping=damping, threads=threads, tolerance=args.fatigue_tolerance)
+                    s, damping=damping, threads=threads, tolerance=args.fatigue_tolerance,
+                    ratio=args.ratio)
                 solver_f, f_exp, steps, cold = fatigue(sp, make_f)
                 per_step = (solver_f.sweeps_total - cold) / max(solver_f.solves - 1, 1)
                 print(f"{d:5g} {label:<22} {t_exp:9.3f} {solver.last_sweeps:9d} {rate:8.1f} "

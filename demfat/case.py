@@ -289,8 +289,8 @@ class SolverSpec:
     alpha: float = param("explicit: local damping coefficient", default=0.7, ge=0, lt=1)
     tolerance: float = param("explicit: unbalanced-force ratio at equilibrium", default=1e-10,
                              ge=1e-14, lt=1)
-    ratio: str = param("explicit: 'mean' or 'max' unbalanced force over the mean contact force",
-                       default="mean", kind=str, choices=("mean", "max"))
+    ratio: str = param("explicit: 'max' or 'mean' unbalanced force over the mean contact force",
+                       default="max", kind=str, choices=("mean", "max"))
     max_sweeps: int = param("explicit: sweeps allowed for one equilibrium", default=10_000_000,
                             kind=int, gt=0, le=10**12)
     safety: float = param("explicit: fraction of the critical time step", default=0.8, gt=0,

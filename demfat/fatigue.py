@@ -324,20 +324,29 @@ class _Loop:
             event = self.fronts.broken(k, int(t.tips[k]), t.n_cycles)
             if event is not None:
                 return _event_reason(event)
-        moving = np.flatnonzero(ends)
-        paths = [t.path_of(k) for k in moving]
-        # a tip that initiated has no faces behind its first bond: any side
-        directions = [t.direction_of(k) if len(p) > 1 else None for k, p in zip(moving, paths)]
-        tips = self.search.next_tips(self.solver, damage, t.tips, moving, directions, paths)
-        for k, tip in zip(moving, tips):
-            if tip is None:
-                return (f"no intact contact in tension within {self.s.tip_radius:g} mean "
-                        f"diameters of tip {k} (specimen separated)")
-            t.move(k, tip)
+        reason = _move_to_next_tips(self, np.flatnonzero(ends), damage)
+        if reason is not None:
+            return reason
         t.force, t.delta, t.k0 = t.measure(self.solver)
         start_contacts(t, self.solver, ends, self.s.d1)
         self.consistent.reset()
         return None
+
+
+def _move_to_next_tips(loop, moving, damage):
+    """Move each tip of ``moving`` to its next bond (``TipSearch.next_tips``, docs/cracks.md);
+    the stop reason where one has none, else None."""
+    t = loop.t
+    paths = [t.path_of(k) for k in moving]
+    # a tip that initiated has no faces behind its first bond: any side
+    directions = [t.direction_of(k) if len(p) > 1 else None for k, p in zip(moving, paths)]
+    tips = loop.search.next_tips(loop.solver, damage, t.tips, moving, directions, paths)
+    for k, tip in zip(moving, tips):
+        if tip is None:
+            return (f"no intact contact in tension within {loop.s.tip_radius:g} mean "
+                    f"diameters of tip {k} (specimen separated)")
+        t.move(k, tip)
+    return None
 
 
 def _parted_reason(loop, ends, exc):

@@ -293,6 +293,23 @@ def test_jittered_lattice_matches_implicit(plate_d4):
     np.testing.assert_allclose(dn_e, dn_i, rtol=1e-4)
 
 
+def test_random_plate_matches_implicit_at_1e_6():
+    """cases/plate_random_d1.toml (16,441 discs, random packing) from rest at tolerance 1e-6,
+    the default ratio: every contact's opening (|(delta_n, delta_s)| of Eq. 3-7) within 1e-4 of
+    the largest opening of the implicit solve (measured 4.3e-5 in 2,190 sweeps; the mean
+    ratio stops at 1,990 sweeps with 1.25e-4)."""
+    from demfat.case import load_case
+    from demfat.simulation import build_specimen
+
+    sp = build_specimen(load_case(CASES / "plate_random_d1.toml"))
+    every = np.arange(sp.packing.n_contacts)
+    implicit = np.column_stack(ImplicitSolver.for_specimen(sp).contact_displacements(every))
+    explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-6)
+    error = np.linalg.norm(np.column_stack(explicit.contact_displacements(every)) - implicit,
+                           axis=1)
+    assert error.max() < 1e-4 * np.linalg.norm(implicit, axis=1).max()
+
+
 def test_warm_start_resolves_the_change(plate_d4):
     """A step of the paper's scheme (tip damage + 1e-3) from the previous equilibrium at the
     default tolerance: fewer sweeps than the equilibrium from rest, and the change of the tip
@@ -310,11 +327,13 @@ def test_warm_start_resolves_the_change(plate_d4):
 
 
 @pytest.mark.slow
-def test_plate_d1_from_rest_in_few_sweeps(plate_factory):
+@pytest.mark.parametrize("ratio", ["mean", "max"])
+def test_plate_d1_from_rest_in_few_sweeps(plate_factory, ratio):
     """cases/plate_d1.toml's plate from rest to unbalanced-force ratio 1e-5 in at most 4,100
-    sweeps (a well-tuned peer code: 4,100 to 8,300); delta_bar within 1e-3 of implicit."""
+    sweeps (a well-tuned peer code, whose ratio is the mean one: 4,100 to 8,300; measured
+    1,190 mean, 1,260 max); delta_bar within 1e-3 of implicit."""
     sp = plate_factory(1e-3)
-    explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-5)
+    explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-5, ratio=ratio)
     value = explicit.delta_bar()
     assert explicit.last_sweeps <= 4_100
     assert rel(value, ImplicitSolver.for_specimen(sp).delta_bar()) < 1e-3

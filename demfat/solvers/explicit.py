@@ -11,7 +11,7 @@ Explicit leapfrog time stepping of the particles with the contact forces of Eq. 
 - ``viscous``: the paper's dashpots c = 0.141 sqrt(k_n m).
 
 Every sweep is one force pass over the contacts. Each solve starts from the previous
-equilibrium (warm start) and stops when the unbalanced-force ratio, mean (or max)
+equilibrium (warm start) and stops when the unbalanced-force ratio, the largest (or the mean)
 |F_unbalanced| over the mean contact force, falls below ``tolerance`` (default 1e-10: the
 fatigue loop differentiates successive equilibria, Sec. 3.2).
 
@@ -57,7 +57,7 @@ class ExplicitSolver:
 
     def __init__(self, packing, kn, ks, load, constraints, measure, damage, thickness,
                  density=2500.0, density_scaling=True, damping="adaptive", alpha=0.7,
-                 tolerance=TOLERANCE, ratio="mean", max_sweeps=10_000_000, safety=0.8, threads=1,
+                 tolerance=TOLERANCE, ratio="max", max_sweeps=10_000_000, safety=0.8, threads=1,
                  check_every=10, min_block_contacts=2048):
         if damping not in DAMPINGS:
             raise ValueError(f"damping must be one of {DAMPINGS}, not {damping!r}")
@@ -65,7 +65,6 @@ class ExplicitSolver:
         self._kn = np.ascontiguousarray(kn, float)
         self._ks = np.ascontiguousarray(ks, float)
         self._load = np.ascontiguousarray(load, float)
-        self._measure = np.asarray(measure, float)
         self._d = np.array(damage, float)
         free = np.ones((packing.n_particles, 3), np.bool_)
         free[constraints[:, 0], constraints[:, 1]] = False
@@ -73,6 +72,9 @@ class ExplicitSolver:
             packing, self._kn, self._ks, self._load, free, thickness, density,
             density_scaling, damping, alpha, safety, threads, check_every, min_block_contacts)
         self.dt = self._relaxation.dt
+        # in the solver's (Hilbert) order, so that delta_bar sums the same terms in the same
+        # order whatever order the packing came in
+        self._measure = np.asarray(measure, float)[self._relaxation.perm]
         self.tolerance, self._use_max = float(tolerance), ratio == "max"
         self._max_sweeps = int(max_sweeps)
         self._dirty = True
@@ -140,7 +142,7 @@ class ExplicitSolver:
 
     def delta_bar(self):
         self._equilibrate()
-        return float(np.sum(self._measure * self._u))
+        return float(np.sum(self._measure * self._relaxation.state[:, :3]))
 
     def displacement(self):
         self._equilibrate()
