@@ -3,7 +3,8 @@
 Each run is one task: the worker checks the case and calls ``demfat.simulation.run_case``,
 which writes ``DIR/runs/<name>-<digest>.h5`` through a temporary file and a rename, so a worker
 killed mid-run leaves only a ``.partial`` file and the scheduler gives the task to another
-worker; once that run has written its result, the killed one's ``.partial`` is removed. By
+worker; once that run has ended, the killed one's ``.partial`` is removed if a result
+supersedes it or if it holds no history row. By
 default the runs go to an embedded LocalCluster (one process per core, one thread each);
 ``scheduler = "tcp://HOST:PORT"`` sends them to a running cluster. A rerun skips every
 run whose result is complete and, with ``retry_failed``, runs the failed ones again.
@@ -207,17 +208,33 @@ def _execute(client, sweep, out_dir, todo, failed, on_run):
 
 def _drop_superseded(path: Path):
     """Remove the ``.partial`` files that workers killed mid-run left beside ``path``, once the
-    run's task has ended with a result file that supersedes them (the scheduler gave the task
-    to another worker, which ran it from the start). Under the result's lock, so no writer is
-    alive; without a result file they are kept (what was computed, marked running)."""
-    if not path.exists():
+    run's task has ended: every one when it ended with a result file, which supersedes them
+    (the scheduler gave the task to another worker, which ran it from the start); without a
+    result file (the run ended before its first history row), those that hold no history row
+    either. Any other is kept (what was computed, marked running). Under the result's lock,
+    so no writer is alive."""
+    stale = list(path.parent.glob(f"{path.name}.*.partial"))
+    if not stale:
         return
     try:
         with result_lock(path):
-            for stale in path.parent.glob(f"{path.name}.*.partial"):
-                stale.unlink(missing_ok=True)
+            for partial in stale:
+                if path.exists() or _holds_no_row(partial):
+                    partial.unlink(missing_ok=True)
     except InputError:  # another process writes this result now: its files are its own
         pass
+
+
+def _holds_no_row(partial: Path) -> bool:
+    """True for a run's temporary file that holds no history row: never written (killed in
+    the set-up) or a readable result with none yet."""
+    try:
+        if partial.stat().st_size == 0:
+            return True
+    except FileNotFoundError:
+        return False
+    outline = read_outline(partial)
+    return outline is not None and len(outline[1]["N"]) == 0
 
 
 def n_at(history, a_rel):

@@ -304,8 +304,11 @@ def test_external_cluster_and_killed_worker(tmp_path):
 def test_killed_workers_partial_files_go_once_the_result_is_written(tmp_path):
     """A worker killed mid-run leaves ``<run>.h5.<pid>.<random>.partial``; once the task's rerun
     has written the result, the sweep removes it. Without a result it is kept (what the killed
-    run computed), and a result being written by another process keeps its files."""
+    run computed) unless it holds no history row (killed in the set-up: empty, or the header
+    only), and a result being written by another process keeps its files."""
     from demfat.files import result_lock
+    from demfat.results import ResultWriter
+    from demfat.simulation import build_specimen
     from demfat.sweep_run import _drop_superseded
 
     done, lost, busy = (tmp_path / f"{name}.h5" for name in ("done", "lost", "busy"))
@@ -314,11 +317,17 @@ def test_killed_workers_partial_files_go_once_the_result_is_written(tmp_path):
     stale = [tmp_path / f"{p.name}.4242.abcdefgh.partial" for p in (done, lost, busy)]
     for path in stale:
         path.write_bytes(b"rows")
+    empty, header = (tmp_path / f"lost.h5.{pid}.abcdefgh.partial" for pid in (4243, 4244))
+    empty.touch()
+    case = load_case(CASES / "smoke.toml")
+    specimen = build_specimen(case)
+    ResultWriter(lost, case, specimen, specimen.n_tips, header).file.close()
     for path in (done, lost):
         _drop_superseded(path)
     with result_lock(busy):
         _drop_superseded(busy)
     assert [path.exists() for path in stale] == [False, True, True]
+    assert not empty.exists() and not header.exists()
     assert done.read_bytes() == b"result"
 
 
