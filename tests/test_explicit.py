@@ -295,17 +295,19 @@ def test_jittered_lattice_matches_implicit(plate_d4):
 
 def test_random_plate_matches_implicit_at_1e_6():
     """cases/plate_random_d1.toml (16,441 discs, random packing) from rest at tolerance 1e-6,
-    the default ratio: every contact's opening (|(delta_n, delta_s)| of Eq. 3-7) within 1e-4 of
-    the largest opening of the implicit solve (measured 4.3e-5 in 2,190 sweeps; the mean
-    ratio stops at 1,990 sweeps with 1.25e-4)."""
+    the default ratio: every intact bond's opening (|(delta_n, delta_s)| of Eq. 3-7) within
+    1e-4 of the largest of the implicit solve (measured 3.7e-5 in 2,190 sweeps; the mean
+    ratio stops at 1,990 sweeps with 1.10e-4). The broken bonds of the initial crack are left
+    out: where they cut a disc loose its place is not determined (the implicit solver pins
+    it, docs/cracks.md "Free bodies")."""
     from demfat.case import load_case
     from demfat.simulation import build_specimen
 
     sp = build_specimen(load_case(CASES / "plate_random_d1.toml"))
-    every = np.arange(sp.packing.n_contacts)
-    implicit = np.column_stack(ImplicitSolver.for_specimen(sp).contact_displacements(every))
+    intact = np.flatnonzero(sp.damage0 < 1.0)
+    implicit = np.column_stack(ImplicitSolver.for_specimen(sp).contact_displacements(intact))
     explicit = ExplicitSolver.for_specimen(sp, tolerance=1e-6)
-    error = np.linalg.norm(np.column_stack(explicit.contact_displacements(every)) - implicit,
+    error = np.linalg.norm(np.column_stack(explicit.contact_displacements(intact)) - implicit,
                            axis=1)
     assert error.max() < 1e-4 * np.linalg.norm(implicit, axis=1).max()
 
