@@ -299,6 +299,12 @@ class SolverSpec:
                          "2,048 contacts each)", default=1, kind=int, ge=1, le=256)
 
 
+#: The [solver] keys of the explicit solver alone: an implicit case's resolved form leaves them
+#: out, so that their defaults do not make two implicit runs different cases.
+EXPLICIT_KEYS = ("density_scaling", "damping", "alpha", "tolerance", "ratio", "max_sweeps",
+                 "safety", "threads")
+
+
 @dataclass(frozen=True, kw_only=True)
 class OutputSpec:
     path: str = param("result file (relative paths from the working directory); default "
@@ -436,12 +442,12 @@ class Case:
             return round(0.907 * width * height / (math.pi * d * d / 4))
         return round(width / d) * round(height / d)
 
-    def resolved(self) -> dict:
+    def resolved(self, every_solver_key=False) -> dict:
         """The case with every default filled in, as a TOML-ready dict
         (``demfat.case_resolved``)."""
         from demfat.case_resolved import resolved
 
-        return resolved(self)
+        return resolved(self, every_solver_key)
 
     def resolved_toml(self) -> str:
         from demfat.case_resolved import resolved_toml

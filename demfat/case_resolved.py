@@ -5,14 +5,18 @@ import dataclasses
 
 import tomli_w
 
-from demfat.case import RANDOM_KEYS, SCHEMA_VERSION, SECTIONS
+from demfat.case import EXPLICIT_KEYS, RANDOM_KEYS, SCHEMA_VERSION, SECTIONS
 
 
-def _value(case, name, f):
+def _value(case, name, f, every_solver_key=False):
     """The value of key ``f`` of table [name] as written back; None leaves it out (a key of
-    another specimen or packing kind, a default computed elsewhere, an initial_p measured)."""
+    another specimen or packing kind or of the other solver, a default computed elsewhere, an
+    initial_p measured)."""
     kinds = f.metadata["kinds"]
     if kinds is not None and case.specimen.kind not in kinds:
+        return None
+    if (name == "solver" and f.name in EXPLICIT_KEYS and case.solver.kind != "explicit"
+            and not every_solver_key):
         return None
     value = getattr(getattr(case, name), f.name)
     if name == "packing" and f.name in RANDOM_KEYS and case.packing.kind != "random":
@@ -39,14 +43,15 @@ def _value(case, name, f):
     return value
 
 
-def resolved(case) -> dict:
+def resolved(case, every_solver_key=False) -> dict:
     """The case with every default filled in, as a TOML-ready dict (only the keys of the
-    case's specimen kind; an initial_p to be measured is left out)."""
+    case's specimen kind and solver, or with ``every_solver_key`` those of both solvers; an
+    initial_p to be measured is left out)."""
     out = {"schema_version": SCHEMA_VERSION}
     for name in SECTIONS:
         section = {}
         for f in dataclasses.fields(getattr(case, name)):
-            value = _value(case, name, f)
+            value = _value(case, name, f, every_solver_key)
             if value is not None:
                 section[f.name] = value
         out[name] = section

@@ -15,7 +15,8 @@ A case file is TOML with every quantity in SI units. Its first line is
 `schema_version = {version}`. The tables {optional} may be left out. Every key is checked
 for its type and range before anything is computed, and an unknown key is refused with the
 closest valid one. A key of another specimen kind (say `width` in a beam) is refused with
-the kind it belongs to. The result stores the resolved case, every default filled in.
+the kind it belongs to. The result stores the resolved case, every default filled in (the
+keys of its specimen kind, and the explicit solver's only where it is used).
 """
 
 

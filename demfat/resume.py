@@ -11,6 +11,7 @@ import tomllib
 
 import numpy as np
 
+from demfat.case import EXPLICIT_KEYS
 from demfat.errors import InputError
 from demfat.resultstate import read_state
 from demfat.results import open_result
@@ -42,8 +43,11 @@ def first_difference(stored: str, current: str):
     """The first key (case order) whose value differs between two resolved cases, as
     (name, stored value, current value), or None."""
     old, new = _flat(tomllib.loads(stored)), _flat(tomllib.loads(current))
+    ignored = IGNORED
+    if new.get(("solver", "kind")) != "explicit":  # results written while they were stored
+        ignored = ignored | {("solver", k) for k in EXPLICIT_KEYS}
     for key in list(new) + [k for k in old if k not in new]:
-        if key in IGNORED:
+        if key in ignored:
             continue
         if key not in old or key not in new or old[key] != new[key]:
             return _name(key), old.get(key), new.get(key)

@@ -52,9 +52,10 @@ class Sweep:
     runs: list
 
 
-def case_digest(case: Case) -> str:
-    """Identity of a case: sha-256 of its resolved form, the result path left out."""
-    resolved = case.resolved()
+def case_digest(case: Case, every_solver_key=False) -> str:
+    """Identity of a case: sha-256 of its resolved form, the result path left out (a sweep's
+    base with ``every_solver_key``: its runs may take either solver)."""
+    resolved = case.resolved(every_solver_key)
     resolved["output"].pop("path", None)
     return hashlib.sha256(json.dumps(resolved, sort_keys=True).encode()).hexdigest()
 
@@ -195,5 +196,5 @@ def load_sweep(path, out_dir) -> Sweep:
         runs.append(Run(i, values, tomli_w.dumps(case_data), digest, out))
     if len({r.digest for r in runs}) != len(runs):
         raise InputError(f"{source}: [vary] gives the same case more than once")
-    return Sweep(source, base, case_digest(base), keys, combine, _a_rel(source, data, base),
+    return Sweep(source, base, case_digest(base, every_solver_key=True), keys, combine, _a_rel(source, data, base),
                  runs)

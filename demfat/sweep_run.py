@@ -74,7 +74,8 @@ def _manifest(sweep: Sweep, out_dir: Path) -> dict:
                          ) from None
     if digest != sweep.base_digest:
         raise InputError(f"{out_dir}: holds the runs of another base case ({data.get('base')}, "
-                         f"not {sweep.base.source}); choose another folder")
+                         f"not {sweep.base.source}, or the same resolved with other defaults "
+                         "by another version); choose another folder")
     return failed
 
 

@@ -19,6 +19,7 @@ import tomli_w
 from conftest import CASES
 from test_reliability import cli, refused
 from demfat.case import load_case
+from demfat.resume import first_difference
 from demfat.simulation import run_case
 
 SMOKE = tomllib.loads((CASES / "smoke.toml").read_text())
@@ -185,6 +186,35 @@ def test_a_state_written_before_the_pins_is_resumed(stopped, tmp_path):
     part = _changed(tmp / "part.h5", tmp_path, _without_pins)
     assert run_case(load_case(case), resume=part).status == "complete"
     assert_same_run(tmp / "done.h5", part)
+
+
+def test_a_result_stored_with_the_explicit_solvers_keys_is_resumed(stopped, tmp_path):
+    """An implicit run's resolved case written while it held the explicit solver's keys, with
+    other values than today's defaults: those keys do not change an implicit run, and its
+    continuation is the uninterrupted run."""
+    case, tmp = stopped
+    part = _changed(tmp / "part.h5", tmp_path, _explicit_keys_stored)
+    assert run_case(load_case(case), resume=part).status == "complete"
+    assert_same_run(tmp / "done.h5", part)
+
+
+def test_explicit_keys_count_only_for_the_explicit_solver():
+    implicit = 'schema_version = 1\n[solver]\nkind = "implicit"\n'
+    stored = implicit + 'ratio = "mean"\ntolerance = 1e-05\n'
+    assert first_difference(stored, implicit) is None
+    explicit = stored.replace('"implicit"', '"explicit"')
+    name, old, new = first_difference(explicit, explicit.replace('"mean"', '"max"'))
+    assert (name, old, new) == ("[solver] ratio", "mean", "max")
+
+
+def _explicit_keys_stored(path):
+    from demfat.result_groups import _text
+
+    with h5py.File(path, "r+") as f:
+        resolved = tomllib.loads(bytes(f["input/resolved_toml"][()]).decode())
+        resolved["solver"].update(damping="local", tolerance=1e-5, ratio="mean")
+        del f["input/resolved_toml"]
+        _text(f["input"], "resolved_toml", tomli_w.dumps(resolved))
 
 
 def _without_pins(path):

@@ -34,6 +34,18 @@ def _table(out_dir):
         return list(csv.DictReader(f))
 
 
+def test_an_implicit_case_is_blind_to_the_explicit_solvers_keys():
+    """Their defaults (or values) do not make two implicit runs different cases; an explicit
+    run's do."""
+    from demfat.case import parse_case
+
+    text = (CASES / "smoke.toml").read_text()
+    plain = case_digest(parse_case(text))
+    assert case_digest(parse_case(text + '[solver]\ntolerance = 1e-5\nratio = "mean"\n')) == plain
+    explicit = text + '[solver]\nkind = "explicit"\n'
+    assert case_digest(parse_case(explicit)) != case_digest(parse_case(explicit + 'ratio = "mean"\n'))
+
+
 def test_expansion(tmp_path):
     """Lists, linear and log ranges and integer ranges; cartesian and zip; one digest per
     resolved case, blind to the result path."""
@@ -55,7 +67,8 @@ def test_expansion(tmp_path):
                                                {"paris.C": 2e-12, "paris.M": 2.0}]
     smoke = load_case(CASES / "smoke.toml")
     one = load_sweep(_sweep_file(tmp_path, "paris.C = [1e-12]"), tmp_path / "elsewhere")
-    assert one.runs[0].digest == case_digest(smoke) == one.base_digest
+    assert one.runs[0].digest == case_digest(smoke)
+    assert one.base_digest == case_digest(smoke, every_solver_key=True)  # either solver's keys
 
 
 @pytest.mark.parametrize("vary, extra, message", [
