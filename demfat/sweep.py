@@ -6,7 +6,9 @@ crack lengths a/b (a/H) at which the summary reports N, and under [vary] the val
 case key, written ``table.key``: a list, ``{start, stop, num}`` (``spacing = "log"`` for
 geometric steps) or an integer range ``{first, last}`` (``step`` optional), as for seeds.
 Every run's case is checked completely before anything runs. A run is identified by a digest
-of its resolved case (without the result path), so a rerun recognises the runs it has.
+of its resolved case (without the result path), so a rerun recognises the runs it has; runs
+whose varied keys do not apply to them (the explicit solver's under the implicit one, a random
+packing's on a lattice) are the same case and share one result.
 """
 
 import copy
@@ -194,7 +196,7 @@ def load_sweep(path, out_dir) -> Sweep:
         out = Path(out_dir).resolve() / "runs" / f"{base.case.name}-{digest[:12]}.h5"
         case_data["output"]["path"] = str(out)
         runs.append(Run(i, values, tomli_w.dumps(case_data), digest, out))
-    if len({r.digest for r in runs}) != len(runs):
-        raise InputError(f"{source}: [vary] gives the same case more than once")
+    if len({json.dumps(r.values, sort_keys=True, default=str) for r in runs}) != len(runs):
+        raise InputError(f"{source}: [vary] gives the same values more than once")
     return Sweep(source, base, case_digest(base, every_solver_key=True), keys, combine, _a_rel(source, data, base),
                  runs)

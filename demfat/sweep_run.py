@@ -4,7 +4,8 @@ Each run is one task: the worker checks the case and calls ``demfat.simulation.r
 which writes ``DIR/runs/<name>-<digest>.h5`` through a temporary file and a rename, so a worker
 killed mid-run leaves only a ``.partial`` file and the scheduler gives the task to another
 worker; once that run has ended, the killed one's ``.partial`` is removed if a result
-supersedes it or if it holds no history row. By
+supersedes it or if it holds no history row. Runs whose cases resolve the same (the varied
+keys do not apply to them: the explicit solver's under the implicit one) share one result. By
 default the runs go to an embedded LocalCluster (one process per core, one thread each);
 ``scheduler = "tcp://HOST:PORT"`` sends them to a running cluster. A rerun skips every
 run whose result is complete and, with ``retry_failed``, runs the failed ones again.
@@ -158,9 +159,10 @@ def run_sweep(sweep: Sweep, out_dir, scheduler=None, retry_failed=False, workers
     outlines = {run.digest: _outline(run) for run in sweep.runs}
     for run in sweep.runs:
         state = _state(outlines[run.digest], run, failed)
-        if state == "todo" or (state == "failed" and retry_failed):
+        twin = any(run.digest == other.digest for other in todo)
+        if (state == "todo" or (state == "failed" and retry_failed)) and not twin:
             todo.append(run)
-        elif on_run is not None:
+        elif on_run is not None:  # done, or the same case as a run before it: skipped
             on_run(run, dict(status=state, skipped=True))
     n_failed = 0
     if todo:

@@ -46,6 +46,19 @@ def test_an_implicit_case_is_blind_to_the_explicit_solvers_keys():
     assert case_digest(parse_case(explicit)) != case_digest(parse_case(explicit + 'ratio = "mean"\n'))
 
 
+def test_runs_of_one_case_share_a_result(tmp_path):
+    """Two tolerances of the explicit solver under the implicit one: one case, run once; both
+    rows give its result."""
+    sweep = load_sweep(_sweep_file(tmp_path, "solver.tolerance = [1e-8, 1e-10]"),
+                       tmp_path / "out")
+    assert sweep.runs[0].digest == sweep.runs[1].digest
+    outcome = run_sweep(sweep, tmp_path / "out", workers=1)
+    assert (outcome.ran, outcome.skipped) == (1, 1)
+    first, second = outcome.rows
+    assert first["status"] == second["status"] == "complete"
+    assert first["file"] == second["file"] and first["final_N"] == second["final_N"]
+
+
 def test_expansion(tmp_path):
     """Lists, linear and log ranges and integer ranges; cartesian and zip; one digest per
     resolved case, blind to the result path."""
@@ -81,6 +94,7 @@ def test_expansion(tmp_path):
     ("fatigue.a_rel_max = [0.2]", "", r"run 0 .*a_rel_max = 0.2 must exceed"),
     ("output.path = ['x.h5']", "", r"output\.path: set by the sweep"),
     ("paris.C = [1e-12]", "combin = 'zip'", r"unknown key 'combin'; did you mean 'combine'"),
+    ("paris.C = [1e-12, 1e-12]", "", r"\[vary\] gives the same values more than once"),
 ])
 def test_bad_sweep_file(tmp_path, vary, extra, message):
     """Each mistake in a sweep file is one InputError line naming the file and the key."""
