@@ -44,7 +44,7 @@ def first_difference(stored: str, current: str):
     (name, stored value, current value), or None."""
     old, new = _flat(tomllib.loads(stored)), _flat(tomllib.loads(current))
     ignored = IGNORED
-    if new.get(("solver", "kind")) != "explicit":  # results written while they were stored
+    if new.get(("solver", "kind")) != "explicit":  # earlier versions stored them for any run
         ignored = ignored | {("solver", k) for k in EXPLICIT_KEYS}
     for key in list(new) + [k for k in old if k not in new]:
         if key in ignored:

@@ -198,5 +198,5 @@ def load_sweep(path, out_dir) -> Sweep:
         runs.append(Run(i, values, tomli_w.dumps(case_data), digest, out))
     if len({json.dumps(r.values, sort_keys=True, default=str) for r in runs}) != len(runs):
         raise InputError(f"{source}: [vary] gives the same values more than once")
-    return Sweep(source, base, case_digest(base, every_solver_key=True), keys, combine, _a_rel(source, data, base),
-                 runs)
+    return Sweep(source, base, case_digest(base, every_solver_key=True), keys, combine,
+                 _a_rel(source, data, base), runs)

@@ -155,13 +155,13 @@ def run_sweep(sweep: Sweep, out_dir, scheduler=None, retry_failed=False, workers
     start = time.perf_counter()
     out_dir = Path(out_dir)
     failed = _manifest(sweep, out_dir)
-    todo = []
+    todo, queued = [], set()
     outlines = {run.digest: _outline(run) for run in sweep.runs}
     for run in sweep.runs:
         state = _state(outlines[run.digest], run, failed)
-        twin = any(run.digest == other.digest for other in todo)
-        if (state == "todo" or (state == "failed" and retry_failed)) and not twin:
+        if (state == "todo" or (state == "failed" and retry_failed)) and run.digest not in queued:
             todo.append(run)
+            queued.add(run.digest)
         elif on_run is not None:  # done, or the same case as a run before it: skipped
             on_run(run, dict(status=state, skipped=True))
     n_failed = 0
@@ -216,12 +216,12 @@ def _drop_superseded(path: Path):
     result file (the run ended before its first history row), those that hold no history row
     either. Any other is kept (what was computed, marked running). Under the result's lock,
     so no writer is alive."""
-    stale = list(path.parent.glob(f"{path.name}.*.partial"))
-    if not stale:
+    pattern = f"{path.name}.*.partial"
+    if not any(path.parent.glob(pattern)):
         return
     try:
         with result_lock(path):
-            for partial in stale:
+            for partial in path.parent.glob(pattern):
                 if path.exists() or _holds_no_row(partial):
                     partial.unlink(missing_ok=True)
     except InputError:  # another process writes this result now: its files are its own
