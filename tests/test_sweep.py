@@ -43,7 +43,8 @@ def test_an_implicit_case_is_blind_to_the_explicit_solvers_keys():
     plain = case_digest(parse_case(text))
     assert case_digest(parse_case(text + '[solver]\ntolerance = 1e-5\nratio = "mean"\n')) == plain
     explicit = text + '[solver]\nkind = "explicit"\n'
-    assert case_digest(parse_case(explicit)) != case_digest(parse_case(explicit + 'ratio = "mean"\n'))
+    mean = explicit + 'ratio = "mean"\n'
+    assert case_digest(parse_case(explicit)) != case_digest(parse_case(mean))
 
 
 def test_runs_of_one_case_share_a_result(tmp_path):
