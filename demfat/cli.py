@@ -472,9 +472,14 @@ def sweep(sweep_file: Path = typer.Argument(..., metavar="SWEEP.toml", help="Swe
     except KeyboardInterrupt:
         _fail("sweep interrupted; the same command continues it", 130)
     bad = [r for r in outcome.rows if r["status"] != "complete"]
+    shared = len(plan.runs) - len({r.digest for r in plan.runs})
     typer.echo(f"{sweep_file}: {len(outcome.rows)} runs: {outcome.ran} run, {outcome.skipped} "
                f"skipped, {len(bad)} not complete; {outcome.wall_time:.1f} s; summary "
                f"{Path(out_dir) / 'summary.csv'}")
+    if shared:
+        typer.echo(f"{sweep_file}: {shared} run(s) the same case as another (varied keys that "
+                   "do not apply to them, e.g. the explicit solver's under the implicit one): "
+                   "they share its result")
     if bad:
         raise typer.Exit(1)
 

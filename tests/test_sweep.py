@@ -50,14 +50,17 @@ def test_an_implicit_case_is_blind_to_the_explicit_solvers_keys():
 def test_runs_of_one_case_share_a_result(tmp_path):
     """Two tolerances of the explicit solver under the implicit one: one case, run once; both
     rows give its result."""
-    sweep = load_sweep(_sweep_file(tmp_path, "solver.tolerance = [1e-8, 1e-10]"),
-                       tmp_path / "out")
+    path = _sweep_file(tmp_path, "solver.tolerance = [1e-8, 1e-10]")
+    sweep = load_sweep(path, tmp_path / "out")
     assert sweep.runs[0].digest == sweep.runs[1].digest
     outcome = run_sweep(sweep, tmp_path / "out", workers=1)
     assert (outcome.ran, outcome.skipped) == (1, 1)
     first, second = outcome.rows
     assert first["status"] == second["status"] == "complete"
     assert first["file"] == second["file"] and first["final_N"] == second["final_N"]
+    rerun = run_cli("sweep", path, "-o", tmp_path / "out", "-q")
+    assert "2 runs: 0 run, 2 skipped" in rerun.stdout, rerun.stdout + rerun.stderr
+    assert "1 run(s) the same case as another" in rerun.stdout
 
 
 def test_expansion(tmp_path):
