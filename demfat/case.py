@@ -299,10 +299,11 @@ class SolverSpec:
                          "2,048 contacts each)", default=1, kind=int, ge=1, le=256)
 
 
-#: The [solver] keys of the explicit solver alone: an implicit case's resolved form leaves them
-#: out, so that their defaults do not make two implicit runs different cases.
-EXPLICIT_KEYS = ("density_scaling", "damping", "alpha", "tolerance", "ratio", "max_sweeps",
-                 "safety", "threads")
+#: The [solver] keys of the explicit solver alone (their documentation says "explicit:"): an
+#: implicit case's resolved form leaves them out, so that their defaults do not make two
+#: implicit runs different cases.
+EXPLICIT_KEYS = tuple(f.name for f in dataclasses.fields(SolverSpec)
+                      if f.metadata["doc"].startswith("explicit:"))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -107,15 +107,15 @@ def test_a_tip_toggling_a_free_body_costs_no_factorisation(random_plate, monkeyp
     within a step, as the consistent scheme's trials do: the pin is a spring switched on and
     off in the low-rank update, no new factorisation, and each state that of a solver built
     at that damage, the pin fixed in its factorisation (measured 6.1e-15 in delta_bar)."""
-    from demfat.solvers import implicit
+    from demfat.solvers import refold
 
     sp, disc = random_plate
     pk = sp.packing
     bonds = bonds_of(pk, [disc])
     solver = broken_solver(sp, bonds[2:])
     built = []
-    real = implicit.Reference
-    monkeypatch.setattr(implicit, "Reference", lambda *a: built.append(1) or real(*a))
+    real = refold.Reference
+    monkeypatch.setattr(refold, "Reference", lambda *a: built.append(1) or real(*a))
     for value in (1.0, 0.5, 1.0, 0.5, 1.0):
         solver.set_damage(bonds[1:2], value)
         damage = solver.damage()

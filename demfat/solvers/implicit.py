@@ -38,9 +38,8 @@ from demfat.contact import stiffness_triplets
 from demfat.solvers.breaks import flexibilities, released_energies
 from demfat.solvers.checkpoint import checkpoint, rebuild_base
 from demfat.solvers.pins import FreeBodies
-from demfat.solvers.reference import Reference
-from demfat.solvers.refold import (add_springs, install, pending_state, restore_pending,
-                                   set_springs, start_refold, take_refold)
+from demfat.solvers.refold import (add_springs, install, pending_state, reference,
+                                   restore_pending, set_springs, start_refold, take_refold)
 
 
 class ImplicitSolver:
@@ -233,8 +232,7 @@ def _positions(ids, contacts):
 def _factorise(solver, damage):
     """Factorise K(damage) with the specimen's constraints and the free-body pins fixed
     (``FreeBodies.fixed_pins``) and ``install`` it."""
-    install(solver, Reference(solver._packing, solver._kn, solver._ks, solver._load,
-                              solver._measure, solver._bodies.fixed(), damage))
+    install(solver, reference(solver, solver._bodies.fixed(), damage))
 
 
 def _refold(solver):

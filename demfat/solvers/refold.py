@@ -35,14 +35,19 @@ class PendingRefold:
         self.pins = np.asarray(pins, np.int64)
         self.damage = np.array(damage, float)
         self.commits = int(commits)
-        self._work = Background(Reference, solver._packing, solver._kn, solver._ks,
-                                solver._load, solver._measure,
-                                solver._bodies.fixed(self.pins), self.damage,
-                                name="demfat-refold")
+        self._work = Background(reference, solver, solver._bodies.fixed(self.pins),
+                                self.damage, name="demfat-refold")
 
     def result(self):
         """The Reference, once the thread has built it (its exception, if any, raised)."""
         return self._work.result()
+
+
+def reference(solver, fixed, damage):
+    """K(damage) of the solver's specimen with the dofs of the mask ``fixed`` removed,
+    factorised (``Reference``)."""
+    return Reference(solver._packing, solver._kn, solver._ks, solver._load, solver._measure,
+                     fixed, damage)
 
 
 def start_refold(solver):
