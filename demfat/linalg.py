@@ -152,6 +152,19 @@ def reach(parent, start, mark, found):
     return order
 
 
+@njit(**INLINE)
+def _collect(order, work, mark):
+    """The rows ``order`` of ``work`` (n, m), which is left zero there, ``mark`` cleared."""
+    values = np.empty((len(order), work.shape[1]))
+    for t in range(len(order)):
+        j = order[t]
+        for r in range(work.shape[1]):
+            values[t, r] = work[j, r]
+            work[j, r] = 0.0
+        mark[j] = False
+    return values
+
+
 @njit(**JIT)
 def sparse_triangular_solve(indptr, indices, data, diag, unit, parent, rhs_index, rhs_value,
                             work, mark, stack):
@@ -181,14 +194,117 @@ def sparse_triangular_solve(indptr, indices, data, diag, unit, parent, rhs_index
                 lij = data[q]
                 for r in range(m):
                     work[i, r] -= lij * xj[r]
-    values = np.empty((count, m))
-    for t in range(count):
-        j = order[t]
+    return order, _collect(order, work, mark)
+
+
+@njit(**JIT)
+def supernode_ends(indptr, indices, parent):
+    """Last column of the fundamental supernode of each column of a lower-triangular L (CSC,
+    each column's rows ascending, its diagonal first; int32): columns j and j + 1 are in one
+    when j + 1 is j's parent and j's rows below its diagonal are column j + 1's rows (Liu, Ng
+    & Peyton 1993, SIAM J. Matrix Anal. Appl. 14, 242-252). A run of such columns is a dense
+    triangle over the rows below it, which all its columns share."""
+    n = len(indptr) - 1
+    end = np.empty(n, np.int32)
+    for j in range(n - 1, -1, -1):
+        end[j] = j
+        if j == n - 1 or parent[j] != j + 1:
+            continue
+        below, next_ = indptr[j] + 1, indptr[j + 1]
+        length = indptr[j + 1] - below
+        if length != indptr[j + 2] - next_:
+            continue
+        same = True
+        for q in range(length):
+            if indices[below + q] != indices[next_ + q]:
+                same = False
+                break
+        if same:
+            end[j] = end[j + 1]
+    return end
+
+
+@njit(**JIT)
+def supernodal_unit_lower_solve(indptr, indices, data, ends, parent, rhs_index, rhs_value,
+                                work, mark, stack):
+    """``sparse_triangular_solve`` with a unit diagonal, bit for bit, for an L whose columns
+    hold their rows ascending, the diagonal first, and ``ends`` its ``supernode_ends``.
+
+    Each entry of ``work`` takes the same subtractions in the same order (its columns
+    ascending), but each fundamental supernode on the reach is done at once: its own rows
+    and the rows below it that all its columns share are gathered once, transposed so that
+    every inner loop runs along contiguous values of L, and the rows below are updated from
+    four columns a pass; the columns' row indices are read once per supernode, not once per
+    entry. Returns the sorted reach and the values on it, (count, m)."""
+    m = rhs_value.shape[1]
+    order = reach(parent, rhs_index, mark, stack)
+    count = len(order)
+    widest = longest = 0
+    t = 0
+    while t < count:
+        j0 = order[t]
+        j1 = ends[j0]  # the supernode's columns after j0 are j0's ancestors: on the reach
+        widest = max(widest, j1 - j0 + 1)
+        longest = max(longest, indptr[j1 + 1] - indptr[j1] - 1)
+        t += j1 - j0 + 1
+    own = np.empty((m, widest))  # x on the supernode's own rows
+    below = np.empty((m, longest))  # work on the rows below it
+    for t in range(len(rhs_index)):
         for r in range(m):
-            values[t, r] = work[j, r]
-            work[j, r] = 0.0
-        mark[j] = False
-    return order, values
+            work[rhs_index[t], r] += rhs_value[t, r]
+    t = 0
+    while t < count:
+        j0 = order[t]
+        b = ends[j0] - j0 + 1
+        for r in range(m):
+            for c in range(b):
+                own[r, c] = work[j0 + c, r]
+        for c in range(b - 1):  # the dense triangle, column by column
+            column = data[indptr[j0 + c] + 1:indptr[j0 + c] + b - c]
+            for r in range(m):
+                x = own[r, c]
+                rest = own[r, c + 1:b]
+                for i in range(b - 1 - c):
+                    rest[i] -= column[i] * x
+        for r in range(m):
+            for c in range(b):
+                work[j0 + c, r] = own[r, c]
+        first = indptr[j0 + b - 1] + 1
+        h = indptr[j0 + b] - first
+        rows = indices[first:first + h]
+        for r in range(m):
+            for p in range(h):
+                below[r, p] = work[rows[p], r]
+        c = 0
+        while c + 3 < b:
+            a0 = data[indptr[j0 + c] + b - c:]
+            a1 = data[indptr[j0 + c + 1] + b - c - 1:]
+            a2 = data[indptr[j0 + c + 2] + b - c - 2:]
+            a3 = data[indptr[j0 + c + 3] + b - c - 3:]
+            for r in range(m):
+                x0, x1, x2, x3 = own[r, c], own[r, c + 1], own[r, c + 2], own[r, c + 3]
+                w = below[r]
+                for p in range(h):
+                    v = w[p]
+                    v -= a0[p] * x0
+                    v -= a1[p] * x1
+                    v -= a2[p] * x2
+                    v -= a3[p] * x3
+                    w[p] = v
+            c += 4
+        while c < b:
+            a0 = data[indptr[j0 + c] + b - c:]
+            for r in range(m):
+                x0 = own[r, c]
+                w = below[r]
+                for p in range(h):
+                    w[p] -= a0[p] * x0
+            c += 1
+        for r in range(m):
+            for p in range(h):
+                work[rows[p], r] = below[r, p]
+        t += b
+    return order, _collect(order, work, mark)
 
 
 @njit(**INLINE)

@@ -8,7 +8,8 @@ import pytest
 import scipy.sparse as sp
 
 from conftest import crack_line
-from demfat.linalg import elimination_tree, sparse_triangular_solve
+from demfat.linalg import (elimination_tree, sparse_triangular_solve,
+                           supernodal_unit_lower_solve, supernode_ends)
 from demfat.solvers.factor import SparseFactor
 from demfat.solvers.implicit import ImplicitSolver
 
@@ -45,6 +46,57 @@ def test_sparse_triangular_solve_matches_dense():
         np.testing.assert_allclose(x, np.linalg.solve(dense, b), rtol=1e-12, atol=1e-14)
         assert np.all(np.diff(idx) > 0) and idx[0] == 5 and len(idx) < n
         assert not work.any() and not mark.any()
+
+
+def test_supernode_ends_are_the_fundamental_supernodes(plate_factory):
+    """``supernode_ends`` of the cracked d = 4 mm plate's L: within a run, each column's
+    parent is the next and its rows below the diagonal are the next column's rows; a run
+    ends where that fails (fundamental supernodes, maximal); some runs are wide."""
+    factor = ImplicitSolver.for_specimen(plate_factory(4e-3))._ref.k0
+    indptr, indices, _ = factor._l
+    ends, parent = factor.supernodes(), factor._parent
+    n = len(ends)
+
+    def joined(j):
+        return (parent[j] == j + 1 and np.array_equal(indices[indptr[j] + 1:indptr[j + 1]],
+                                                      indices[indptr[j + 1]:indptr[j + 2]]))
+
+    for j in range(n - 1):
+        assert ends[j] == (ends[j + 1] if joined(j) else j)
+    assert ends[n - 1] == n - 1
+    assert np.bincount(ends).max() >= 8
+
+
+def test_supernodal_solve_is_the_column_solve_bit_for_bit(plate_factory):
+    """``supernodal_unit_lower_solve`` gives the reach and the values of
+    ``sparse_triangular_solve`` (unit) bit for bit on the cracked d = 4 mm plate's L, for 1 to
+    8 contacts' vectors (2 to 16 right-hand sides) near the tips and far from them, and
+    leaves its scratch clean."""
+    sp_ = plate_factory(4e-3)
+    ref = ImplicitSolver.for_specimen(sp_)._ref
+    factor = ref.k0
+    ends = factor.supernodes()
+    assert ends is not None
+    rng = np.random.default_rng(7)
+    near = np.argsort(np.linalg.norm(sp_.packing.positions[sp_.packing.contacts[:, 0]]
+                                     - sp_.packing.positions[sp_.packing.contacts[
+                                         sp_.tips[0], 0]], axis=1))
+    for ids in (near[:1], near[:3], near[:8], rng.choice(sp_.packing.n_contacts, 5, False)):
+        dofs, bn, bs = ref.rows(ids)
+        rows = np.unique(dofs[(bn != 0) | (bs != 0)])
+        coef = np.zeros((len(rows), 2 * len(ids)))
+        for k in range(len(ids)):
+            at = np.searchsorted(rows, dofs[k])
+            keep = (bn[k] != 0) | (bs[k] != 0)
+            coef[at[keep], 2 * k], coef[at[keep], 2 * k + 1] = bn[k][keep], bs[k][keep]
+        start = factor._perm_r[rows]
+        work = np.zeros((len(factor._work), coef.shape[1]))
+        want = sparse_triangular_solve(*factor._l, factor._udiag, True, factor._parent,
+                                       start, coef, work, factor._mark, factor._stack)
+        got = supernodal_unit_lower_solve(*factor._l, ends, factor._parent, start, coef,
+                                          work, factor._mark, factor._stack)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert not work.any() and not factor._mark.any()
 
 
 ROUTES = [("cholmod", True), ("superlu", True), ("superlu", False)]

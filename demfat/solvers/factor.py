@@ -6,7 +6,8 @@ Rajamanickam 2008; the library of cvxopt's wheel called directly, ``cholmod_lib`
 the interpreter lock is released, else through cvxopt) computes P K0 P^T = C C^T with its own fill-reducing
 ordering; it is rewritten once as a unit lower L = C diag(C)^-1 and D = diag(C)^2 in CSC
 arrays (float64 values, int32 row indices, the exact zeros of supernodal padding dropped),
-on which the solver's own sparse triangular solves run (``demfat.linalg``). Where cvxopt is
+on which the solver's own sparse triangular solves run (``demfat.linalg``); the batched
+forward solve takes the fundamental supernodes of that L as dense blocks. Where cvxopt is
 not installed, SuperLU (scipy) in symmetric mode gives the same L D L^T to round-off.
 """
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from demfat.solvers.cholmod_lib import DirectFactor, library, release_pages, supernodes
 from demfat.linalg import (permuted_elimination_tree, reach, sparse_triangular_solve,
+                           supernodal_unit_lower_solve, supernode_ends,
                            unit_lower_from_cholesky, unit_lower_from_supernodes,
                            unit_lower_solve, unit_lower_transpose_solve,
                            unit_lower_transpose_solve_at)
@@ -163,6 +165,7 @@ class SparseFactor:
         self._parent = permuted_elimination_tree(k0.indptr, k0.indices, order, self._perm_r)
         del order
         self._ut = None
+        self._ends = None  # ``supernodes``
         self._work = np.zeros(n)
         self._many = np.zeros(0)  # ``scratch``
         self._mark = np.zeros(n, np.bool_)
@@ -183,10 +186,18 @@ class SparseFactor:
         return self._diag
 
     def prepare_restricted(self):
-        """Make the factor ready for restricted solves (``_rewrite``) now, where the caller
-        chooses, rather than at the first restricted solve."""
+        """Make the factor ready for restricted solves (``_rewrite``, ``supernodes``) now,
+        where the caller chooses, rather than at the first restricted solve."""
         if self._lower is None:
             self._rewrite()
+        self.supernodes()
+
+    def supernodes(self):
+        """``supernode_ends`` of CHOLMOD's L (its columns' rows ascending, the diagonal
+        first), found once; None for SuperLU's, whose rows are in no set order."""
+        if self._ends is None and self.lu is None:
+            self._ends = supernode_ends(*self._l[:2], self._parent)
+        return self._ends
 
     def _rewrite(self):
         """CHOLMOD's supernodes rewritten in place as the unit L (``data`` is the front of
@@ -306,8 +317,13 @@ def split_together(factor, pairs):
     for j, (d, c) in enumerate(pairs):
         coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
     work = f.scratch(coef.shape[1])
-    idx, v = sparse_triangular_solve(*f._l, f._udiag, True, f._parent, f._perm_r[dofs], coef,
-                                     work, f._mark, f._stack)
+    ends = f.supernodes()
+    if ends is not None:
+        idx, v = supernodal_unit_lower_solve(*f._l, ends, f._parent, f._perm_r[dofs], coef,
+                                             work, f._mark, f._stack)
+    else:
+        idx, v = sparse_triangular_solve(*f._l, f._udiag, True, f._parent, f._perm_r[dofs],
+                                         coef, work, f._mark, f._stack)
     if not f._symmetric:
         if f._ut is None:
             ut = f.lu.U.tocsr()  # the CSC arrays of U^T
