@@ -104,6 +104,7 @@ class ResultWriter:
         self._history = create_history(f, n_tips)
         write_lattice(f, specimen)
         self._specimen, self._points = specimen, specimen.packing.contact_points
+        self._state = {}  # what /state holds (``resultstate.write_state``)
         f.flush()
 
     @classmethod
@@ -121,12 +122,13 @@ class ResultWriter:
         self.file.attrs.update(format_version=FORMAT_VERSION, demfat_version=__version__)
         self._history = self.file["history"]
         self._specimen, self._points = specimen, specimen.packing.contact_points
+        self._state = {}
         self.file.flush()
         return self
 
     def write_state(self, arrays, attrs):
         """/state: the loop's state after the rows written so far (``demfat.loopstate``)."""
-        resultstate.write_state(self.file, arrays, attrs)
+        resultstate.write_state(self.file, arrays, attrs, self._state)
 
     def set_attrs(self, **attrs):
         self.file.attrs.update(attrs)

@@ -16,9 +16,18 @@ from demfat.errors import InputError
 FINISHED = ("lattice/final_damage", "lattice/crack_paths", "history/tip_position", "events")
 
 
-def write_state(f, arrays: dict, attrs: dict) -> None:
+#: Elements of a chunk of a long 1-D state dataset (the damage of every bond): a state
+#: written again rewrites only the chunks that changed since (``write_state``).
+STATE_CHUNK = 1 << 16
+
+
+def write_state(f, arrays: dict, attrs: dict, written: dict | None = None) -> None:
     """Write the state into the open file ``f``: datasets of the same kind resized and
-    overwritten (the file does not grow with every checkpoint), each with a checksum."""
+    overwritten (the file does not grow with every checkpoint), each with a checksum.
+
+    ``written`` (name -> array), kept by the caller across calls, holds what the file's
+    datasets hold: a long 1-D dataset of the same shape then gets only its chunks that differ
+    (between two states the damage changes at a few bonds of hundreds of thousands)."""
     g = f.require_group("state")
     g.attrs["rows"] = -1
     for name, value in arrays.items():
@@ -28,17 +37,34 @@ def write_state(f, arrays: dict, attrs: dict) -> None:
             del g[name]
             ds = None
         if ds is None:
-            g.create_dataset(name, data=value, maxshape=(None,) * value.ndim,
-                             chunks=tuple(max(n, 1) for n in value.shape) or None,
+            chunks = tuple(max(n, 1) for n in value.shape) or None
+            if value.ndim == 1 and len(value) > STATE_CHUNK:
+                chunks = (STATE_CHUNK,)
+            g.create_dataset(name, data=value, maxshape=(None,) * value.ndim, chunks=chunks,
                              fletcher32=True)
-        else:
+        elif not _write_changed(ds, value, None if written is None else written.get(name)):
             ds.resize(value.shape)
             ds[...] = value
+        if written is not None:
+            written[name] = value.copy()
     attrs = dict(attrs)
     rows = attrs.pop("rows")
     g.attrs.update(attrs)
     g.attrs["rows"] = rows
     f.flush()
+
+
+def _write_changed(ds, value, old) -> bool:
+    """Write into ``ds``, which holds ``old``, the chunks of the long 1-D ``value`` that differ
+    from it bit for bit; False (nothing written) where that does not apply."""
+    if (old is None or value.ndim != 1 or len(value) <= STATE_CHUNK or old.shape != value.shape
+            or ds.shape != value.shape or old.dtype != value.dtype or value.itemsize != 8):
+        return False
+    changed = np.flatnonzero(old.view(np.uint64) != value.view(np.uint64))
+    for c in np.unique(changed // STATE_CHUNK).tolist():
+        part = slice(c * STATE_CHUNK, (c + 1) * STATE_CHUNK)
+        ds[part] = value[part]
+    return True
 
 
 def read_state(path) -> tuple[dict, dict]:

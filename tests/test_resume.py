@@ -367,3 +367,52 @@ def test_resumed_after_a_free_body_factorisation(tmp_path, monkeypatch, stop, he
     resumed = run_case(load_case(case), resume=tmp_path / "part.h5")
     assert (resumed.status, resumed.steps) == (full.status, full.steps)
     assert_same_run(tmp_path / "full.h5", tmp_path / "part.h5")
+
+
+def test_a_state_written_again_rewrites_only_the_chunks_that_changed(tmp_path, monkeypatch):
+    """``write_state`` with what the file holds: of a long 1-D array only the chunks where it
+    differs (bit for bit: -0.0 against 0.0 too) are written, the rest kept; what is read back
+    is the new state; a new shape is written whole."""
+    from demfat import resultstate
+
+    monkeypatch.setattr(resultstate, "STATE_CHUNK", 100)
+    damage = np.zeros(1000)
+    written, slices = {}, []
+    with h5py.File(tmp_path / "s.h5", "w") as f:
+        resultstate.write_state(f, {"solver/damage": damage, "tips/tips": np.arange(2)},
+                                {"rows": 1}, written)
+        assert f["state/solver/damage"].chunks == (100,)
+        new = damage.copy()
+        new[[5, 250, 251]] = [1.0, 0.3, -0.0]
+        original = h5py.Dataset.__setitem__
+
+        def record(ds, key, value):
+            if ds.name == "/state/solver/damage":
+                slices.append(key)
+            original(ds, key, value)
+
+        monkeypatch.setattr(h5py.Dataset, "__setitem__", record)
+        resultstate.write_state(f, {"solver/damage": new, "tips/tips": np.arange(2)},
+                                {"rows": 2}, written)
+        assert slices == [slice(0, 100), slice(200, 300)]
+        assert np.array_equal(f["state/solver/damage"][()].view(np.uint64),
+                              new.view(np.uint64))
+        resultstate.write_state(f, {"solver/damage": np.ones(1200)}, {"rows": 3}, written)
+        assert np.array_equal(f["state/solver/damage"][()], np.ones(1200))
+    arrays, attrs = resultstate.read_state(tmp_path / "s.h5")
+    assert attrs["rows"] == 3 and np.array_equal(arrays["solver/damage"], np.ones(1200))
+
+
+def test_states_written_chunk_by_chunk_resume_bit_for_bit(tmp_path, monkeypatch):
+    """The smoke plate's states with chunks of 16 bonds (every state after the first written
+    in changed chunks only): stopped after the state at 4096 rows and resumed, the run is
+    the uninterrupted run bit for bit."""
+    from demfat import resultstate
+
+    monkeypatch.setattr(resultstate, "STATE_CHUNK", 16)
+    full, resumed, stop = stop_and_resume(smoke(tmp_path, fatigue={"scheme": "paper"}),
+                                          tmp_path, 0.95)
+    assert stop > 4096
+    assert_same_run(full, resumed)
+    with h5py.File(resumed, "r") as f:
+        assert f["state/solver/damage"].chunks == (16,)
