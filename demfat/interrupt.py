@@ -5,10 +5,14 @@ second instead of when the call returns.
 The worker is a daemon thread: once abandoned it never holds the process open at exit.
 """
 
+import os
 import threading
 
 #: Seconds between two looks at the stop request while a worker runs.
 POLL = 0.1
+#: Whether this process may run on two cores (``both``).
+TWO_CORES = len(os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity")
+                else range(os.cpu_count() or 1)) >= 2
 
 
 class Background:
@@ -42,3 +46,10 @@ class Background:
 def call(fn, *args, should_stop=None):
     """``fn(*args)`` in a worker thread, the caller waiting interruptibly (see Background)."""
     return Background(fn, *args).result(should_stop)
+
+
+def both(first, second):
+    """(first(), second()), second() run meanwhile on another thread: for two halves of one
+    piece of work done by kernels that release the interpreter lock, on two cores."""
+    worker = Background(second, name="demfat-half")
+    return first(), worker.result()

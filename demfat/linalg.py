@@ -199,8 +199,8 @@ def sparse_triangular_solve(indptr, indices, data, diag, unit, parent, rhs_index
 
 @njit(**JIT)
 def supernode_ends(indptr, indices, parent):
-    """Last column of the fundamental supernode of each column of a lower-triangular L (CSC,
-    each column's rows ascending, its diagonal first; int32): columns j and j + 1 are in one
+    """Last column (int32) of the fundamental supernode of each column of a lower-triangular
+    L (CSC, each column's rows ascending, its diagonal first): columns j and j + 1 are in one
     when j + 1 is j's parent and j's rows below its diagonal are column j + 1's rows (Liu, Ng
     & Peyton 1993, SIAM J. Matrix Anal. Appl. 14, 242-252). A run of such columns is a dense
     triangle over the rows below it, which all its columns share."""

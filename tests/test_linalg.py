@@ -438,6 +438,17 @@ def test_reach_is_the_sorted_union_of_tree_paths():
     assert mark.sum() == len(want) + len(premarked)
 
 
+def _contact_pairs(ref, ids):
+    """(dofs, coefficients (k, 2)) of each contact's (n, s) vectors, as ``prefetch`` makes
+    them for ``split_many``."""
+    pairs = []
+    for c in ids:
+        dofs, bn, bs = ref.rows([c])
+        keep = (bn[0] != 0) | (bs[0] != 0)
+        pairs.append((dofs[0][keep], np.column_stack([bn[0][keep], bs[0][keep]])))
+    return pairs
+
+
 @pytest.mark.parametrize("backend, symmetric", ROUTES)
 def test_batched_split_is_each_contacts_own_bit_for_bit(plate_factory, monkeypatch, backend,
                                                         symmetric):
@@ -451,19 +462,50 @@ def test_batched_split_is_each_contacts_own_bit_for_bit(plate_factory, monkeypat
     factor._symmetric = symmetric
     p, q = sp_.packing.contacts[sp_.tips[0]]
     shared = np.flatnonzero((sp_.packing.contacts == p).any(1))[:2]
-    ids = [*shared.tolist(), int(sp_.tips[1]), 5, 900]
-    pairs = []
-    for c in ids:
-        dofs, bn, bs = ref.rows([c])
-        keep = (bn[0] != 0) | (bs[0] != 0)
-        pairs.append((dofs[0][keep], np.column_stack([bn[0][keep], bs[0][keep]])))
+    pairs = _contact_pairs(ref, [*shared.tolist(), int(sp_.tips[1]), 5, 900])
     together = factor.split_many(pairs)
     for pair, got in zip(pairs, together):
         alone = factor.split(*pair)
         for (va, wa), (vb, wb) in zip(alone, got):
             for x, y in ((va, vb), (wa, wb)):
                 assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1])
-    assert not factor._mark.any() and not factor._work.any() and not factor._many.any()
+    assert not factor._mark.any() and not factor._work.any()
+    assert not factor._scratch[0]._kept.any()
+
+
+def test_two_halves_on_two_threads_are_the_one_solve_bit_for_bit(plate_factory, monkeypatch):
+    """``split_many`` in two halves on two threads (``SPLIT_MIN`` lowered to the small plate)
+    gives every contact the reach and values of one solve of all, in the contacts' order,
+    and leaves both threads' scratch clean; the couplings' dots in two halves equal those in
+    one, bit for bit."""
+    from demfat.solvers import factor as factor_module
+    from demfat.solvers import low_rank
+
+    sp_ = plate_factory(4e-3)
+    solver = ImplicitSolver.for_specimen(sp_)
+    ref, factor = solver._ref, solver._ref.k0
+    ids = [int(sp_.tips[1]), *np.flatnonzero((sp_.packing.contacts == sp_.packing.contacts[
+        sp_.tips[0], 0]).any(1))[:3].tolist(), 5, 900, int(sp_.tips[0])]
+    pairs = _contact_pairs(ref, ids)
+    one = factor.split_many(pairs)
+    assert factor._scratch[1] is None  # below SPLIT_MIN: one solve
+    monkeypatch.setattr(factor_module, "SPLIT_MIN", 0)
+    monkeypatch.setattr(factor_module, "TWO_CORES", True)
+    halves = factor.split_many(pairs)
+    assert factor._scratch[1] is not None
+    for a, b in zip(one, halves):
+        for (va, wa), (vb, wb) in zip(a, b):
+            for x, y in ((va, vb), (wa, wb)):
+                assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1])
+    for scratch in factor._scratch:
+        assert not scratch.mark.any() and not scratch._kept.any()
+    columns = low_rank.SparseColumns()
+    columns.extend([w for pair in halves for _, w in pair])
+    dense = np.random.default_rng(2).normal(size=(len(factor._work), 3))
+    whole = columns.dots_many(dense, 1)
+    monkeypatch.setattr(low_rank, "DOTS_SPLIT", 0)
+    monkeypatch.setattr(low_rank, "TWO_CORES", True)
+    assert np.array_equal(columns.dots_many(dense, 1), whole) and whole.shape == (13, 3)
 
 
 def test_batched_couplings_are_each_contacts_own(plate_factory):

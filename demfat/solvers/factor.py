@@ -15,6 +15,7 @@ import ctypes
 
 import numpy as np
 
+from demfat.interrupt import TWO_CORES, both
 from demfat.solvers.cholmod_lib import DirectFactor, library, release_pages, supernodes
 from demfat.linalg import (permuted_elimination_tree, reach, sparse_triangular_solve,
                            supernodal_unit_lower_solve, supernode_ends,
@@ -167,9 +168,8 @@ class SparseFactor:
         self._ut = None
         self._ends = None  # ``supernodes``
         self._work = np.zeros(n)
-        self._many = np.zeros(0)  # ``scratch``
-        self._mark = np.zeros(n, np.bool_)
-        self._stack = np.empty(n, np.int32)  # the reach: indices of V and W
+        self._scratch = [Scratch(n), None]  # this thread's, a second half's (split_together)
+        self._mark, self._stack = self._scratch[0].mark, self._scratch[0].stack
 
     @property
     def _l(self):
@@ -231,15 +231,8 @@ class SparseFactor:
         return split_together(self, pairs)
 
     def scratch(self, m):
-        """A zero (n, m) array, on a buffer the factor keeps up to ``SCRATCH_KEPT`` bytes (the
-        solves that use it leave it zero again): at 64,000 particles an allocation per solve
-        costs as much as the solve, at a million the kept pages would cost memory."""
-        n = len(self._work)
-        if 8 * n * m > SCRATCH_KEPT:
-            return np.zeros((n, m))
-        if len(self._many) < n * m:
-            self._many = np.zeros(n * m)
-        return self._many[:n * m].reshape(n, m)
+        """A zero (n, m) array on this thread's kept buffer (``Scratch.dense``)."""
+        return self._scratch[0].dense(m)
 
     def _forward(self, vectors, coefficients, packed=None):
         """D^-1 L^-1 Pr sum_k c_k u_k from the V factors of the u_k (dense, permuted): the
@@ -306,53 +299,98 @@ def full_solve(factor, b):
     return y.T[f._perm_c].reshape(b.shape)
 
 
+class Scratch:
+    """What a restricted solve works in, each returned clean: ``mark`` (n, False), ``stack``
+    (n: the reach, indices of V and W) and zero (n, m) blocks (``dense``); one per thread."""
+
+    def __init__(self, n):
+        self.mark = np.zeros(n, np.bool_)
+        self.stack = np.empty(n, np.int32)
+        self._kept = np.zeros(0)
+
+    def dense(self, m):
+        """A zero (n, m) array, on a buffer kept up to ``SCRATCH_KEPT`` bytes (the solves that
+        use it leave it zero again): at 64,000 particles an allocation per solve costs as much
+        as the solve, at a million the kept pages would cost memory."""
+        n = len(self.mark)
+        if 8 * n * m > SCRATCH_KEPT:
+            return np.zeros((n, m))
+        if len(self._kept) < n * m:
+            self._kept = np.zeros(n * m)
+        return self._kept[:n * m].reshape(n, m)
+
+
 def split_together(factor, pairs):
     """``SparseFactor.split`` of several pairs (dofs, coef) in one sparse solve: the reach of
     their union is walked once, so the columns every path shares (the top separators',
     dense, most of the work) are read once for all. Each pair keeps its own reach; its values
-    are those ``split`` gives alone, bit for bit (the other pairs' columns add zeros)."""
+    are those ``split`` gives alone, bit for bit (the other pairs' columns add zeros).
+
+    From ``SPLIT_MIN`` entries of CHOLMOD's L, on two cores, the pairs go in two halves to
+    two threads at once, each with its own scratch; the halves are grouped by the first
+    factor row of each pair (the elimination tree is postordered, so the pairs near one tip
+    go together and each half's paths share their lower columns)."""
     f = factor
+    if not (len(pairs) > 1 and TWO_CORES and f.nnz >= SPLIT_MIN and f.supernodes() is not None):
+        return _split(f, pairs, f._scratch[0])
+    order = np.argsort([f._perm_r[d].min() for d, _ in pairs], kind="stable").tolist()
+    half = (len(pairs) + 1) // 2
+    if f._scratch[1] is None:
+        f._scratch[1] = Scratch(len(f._work))
+    first, second = both(lambda: _split(f, [pairs[k] for k in order[:half]], f._scratch[0]),
+                         lambda: _split(f, [pairs[k] for k in order[half:]], f._scratch[1]))
+    out = [None] * len(pairs)
+    for k, got in zip(order, first + second):
+        out[k] = got
+    return out
+
+
+def _split(f, pairs, scratch):
+    """``split_together`` of ``pairs`` in one solve on ``scratch``."""
     dofs = np.unique(np.concatenate([d for d, _ in pairs]))
     coef = np.zeros((len(dofs), 2 * len(pairs)))
     for j, (d, c) in enumerate(pairs):
         coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
-    work = f.scratch(coef.shape[1])
+    work, mark, stack = scratch.dense(coef.shape[1]), scratch.mark, scratch.stack
     ends = f.supernodes()
     if ends is not None:
         idx, v = supernodal_unit_lower_solve(*f._l, ends, f._parent, f._perm_r[dofs], coef,
-                                             work, f._mark, f._stack)
+                                             work, mark, stack)
     else:
         idx, v = sparse_triangular_solve(*f._l, f._udiag, True, f._parent, f._perm_r[dofs],
-                                         coef, work, f._mark, f._stack)
+                                         coef, work, mark, stack)
     if not f._symmetric:
         if f._ut is None:
             ut = f.lu.U.tocsr()  # the CSC arrays of U^T
             f._ut = (ut.indptr, ut.indices, ut.data)
         idx_w, w = sparse_triangular_solve(*f._ut, f._udiag, False, f._parent,
-                                           f._perm_c[dofs], coef, work, f._mark, f._stack)
+                                           f._perm_c[dofs], coef, work, mark, stack)
     out = []
     for j, (d, _) in enumerate(pairs):
-        own = _own(f, idx, f._perm_r[d])
+        own = _own(f, idx, f._perm_r[d], scratch)
         vj = v[own, 2 * j:2 * j + 2]
         if f._symmetric:
             vi = wi = idx[own]  # one index array for V and W
             wj = vj / f._udiag[vi, None]
         else:
-            own_w = _own(f, idx_w, f._perm_c[d])
+            own_w = _own(f, idx_w, f._perm_c[d], scratch)
             vi, wi, wj = idx[own], idx_w[own_w], w[own_w, 2 * j:2 * j + 2]
         out.append([((vi, vj[:, r].copy()), (wi, wj[:, r].copy())) for r in range(2)])
     return out
 
 
-def _own(factor, union, rows):
+def _own(factor, union, rows, scratch):
     """Positions in the sorted ``union`` of the reach of ``rows`` alone."""
-    own = reach(factor._parent, rows, factor._mark, factor._stack)
-    factor._mark[own] = False
+    own = reach(factor._parent, rows, scratch.mark, scratch.stack)
+    scratch.mark[own] = False
     return np.searchsorted(union, own)
 
 
-#: Bytes of the zero buffer a factor keeps for batched solves (``SparseFactor.scratch``).
+#: Bytes of the zero buffer a thread keeps for batched solves (``Scratch.dense``).
 SCRATCH_KEPT = 64 << 20
+#: Entries of L from which ``split_together`` solves in two halves at once: at 16,000
+#: particles (2.5e6) the solve takes about a millisecond, little more than a thread's start.
+SPLIT_MIN = 5_000_000
 
 #: Below this many particles minimum degree alone is cheaper than ordering twice.
 DISSECTION_MIN = 50_000

@@ -13,11 +13,14 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from demfat.errors import SingularStiffness
+from demfat.interrupt import TWO_CORES, both
 from demfat.linalg import sparse_dots, sparse_dots_many
 from demfat.solvers.reference import BATCH
 
 #: Reciprocal condition number below which a capacitance matrix is taken as singular.
 RCOND_MIN = 1e-12
+#: Entries from which ``SparseColumns.dots_many`` reads its vectors in two halves at once.
+DOTS_SPLIT = 1_000_000
 
 
 def weights(ids, reference, damage, kn, ks):
@@ -73,9 +76,17 @@ class SparseColumns:
                            dense)
 
     def dots_many(self, dense, start=0):
-        """``dots`` with each column of ``dense`` (n, m): (vectors, m)."""
-        return sparse_dots_many(self._offsets[start:self._count + 1], self._indices,
-                                self._values, dense)
+        """``dots`` with each column of ``dense`` (n, m): (vectors, m). From ``DOTS_SPLIT``
+        entries, on two cores, the vectors' two halves on two threads (each dot the same)."""
+        offsets = self._offsets[start:self._count + 1]
+        if not (TWO_CORES and len(offsets) > 2 and offsets[-1] - offsets[0] >= DOTS_SPLIT):
+            return sparse_dots_many(offsets, self._indices, self._values, dense)
+        mid = int(np.searchsorted(offsets, (offsets[0] + offsets[-1]) // 2))
+        mid = min(max(mid, 1), len(offsets) - 2)
+        first, second = both(
+            lambda: sparse_dots_many(offsets[:mid + 1], self._indices, self._values, dense),
+            lambda: sparse_dots_many(offsets[mid:], self._indices, self._values, dense))
+        return np.concatenate([first, second])
 
 
 class Base:
