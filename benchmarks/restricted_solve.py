@@ -1,9 +1,11 @@
-"""A tip move's batched forward solve, column by column against supernode by supernode.
+"""A tip move's restricted solves, column by column against supernode by supernode.
 
 Builds the Sec. 4.1 plate at diameter d, factorises it as a run does, takes the contacts
 nearest the crack tips (3 per tip, as a tip move weighs them) and solves L X = P B for the
 vectors of 1, 2, 3 and 6 of them in turn with ``linalg.sparse_triangular_solve`` (the column
-kernel) and ``linalg.supernodal_unit_lower_solve`` (the supernodal one), alternating, and
+kernel) and ``linalg.supernodal_unit_lower_solve`` (the supernodal one), alternating, then
+the back-substitution L^T x = y restricted to their dofs (a random y) with
+``linalg.unit_lower_transpose_solve_at`` and ``linalg.supernodal_transpose_solve_at``, and
 prints the medians, their ratio and whether the two agree bit for bit.
 
     python benchmarks/restricted_solve.py [--diameter 0.25] [--repeat 15]
@@ -20,7 +22,8 @@ import tomli_w
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from demfat.case import parse_case  # noqa: E402
-from demfat.linalg import sparse_triangular_solve, supernodal_unit_lower_solve  # noqa: E402
+from demfat.linalg import (sparse_triangular_solve, supernodal_transpose_solve_at,  # noqa: E402
+                           supernodal_unit_lower_solve, unit_lower_transpose_solve_at)
 from demfat.paper import plate_case  # noqa: E402
 from demfat.simulation import build_specimen  # noqa: E402
 from demfat.solvers import make_solver  # noqa: E402
@@ -87,6 +90,23 @@ def main():
         a, b = (1e3 * np.median(times[kern]) for kern in (column, supernodal))
         print(f"{k:8d} {coef.shape[1]:4d} {len(want[0]):6d} {entries:14.3g} {a:12.1f} "
               f"{b:16.1f} {a / b:6.2f}  {same}")
+    print("back-substitution at the dofs of the 6 contacts (ms): column, supernodal, ratio, same")
+    y0 = np.random.default_rng(0).normal(size=len(f._work))
+    targets = f._perm_c[np.unique(ref.rows(contacts)[0])]
+    times, results = ([], []), [None, None]
+    for _ in range(args.repeat):
+        for i in range(2):
+            y, known = y0.copy(), np.zeros(len(y0), np.bool_)
+            t = time.perf_counter()
+            if i:
+                supernodal_transpose_solve_at(*f._l, ends, f._parent, y, known, targets,
+                                              f._stack)
+            else:
+                unit_lower_transpose_solve_at(*f._l, f._parent, y, known, targets, f._stack)
+            times[i].append(time.perf_counter() - t)
+            results[i] = y
+    a, b = (1e3 * np.median(t) for t in times)
+    print(f"{a:.1f} {b:.1f} {a / b:.2f} {np.array_equal(*results)}")
 
 
 if __name__ == "__main__":

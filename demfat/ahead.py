@@ -40,12 +40,12 @@ def _kernels():
              0.0, vec, vec, vec, np.zeros(12), *rows, 0, 0, 0.0, 0.0)
     row = (state, counters, vec, ints, 0.0, 0.0, 0.0, 0.0, *rows, 0)
     solve_at = (np.zeros(2, np.int64), np.zeros(1, np.int32), np.ones(1),
-                -np.ones(1, np.int64), np.zeros(1), np.zeros(1, np.bool_),
-                np.zeros(1, np.int64), np.zeros(1, np.int32))
+                np.zeros(1, np.int32), -np.ones(1, np.int64), np.zeros(1),
+                np.zeros(1, np.bool_), np.zeros(1, np.int64), np.zeros(1, np.int32))
     # In the order of need: the first two are also needed (by Python) before the set-up
     # ends; the process wins that race on two idle cores, else both compile them.
     return [(contact.tip_state, (vec,) * 5), (stepping.write_row, row),
-            (stepping.paper_steps, steps), (linalg.unit_lower_transpose_solve_at, solve_at)]
+            (stepping.paper_steps, steps), (linalg.supernodal_transpose_solve_at, solve_at)]
 
 
 #: Compiled in the second process: the compiled steps, the longest compilation by far (the

@@ -338,6 +338,47 @@ def unit_lower_transpose_solve_at(indptr, indices, data, parent, y, known, targe
 
 
 @njit(**JIT)
+def supernodal_transpose_solve_at(indptr, indices, data, ends, parent, y, known, targets,
+                                  stack):
+    """``unit_lower_transpose_solve_at`` bit for bit, for an L whose columns hold their rows
+    ascending, the diagonal first, and ``ends`` its ``supernode_ends``: each x_j is summed in
+    the same order (its rows ascending), but the rows below a supernode, which its columns
+    share, are gathered once for all of them, and those within it read in place: no row
+    index is read per entry."""
+    order = reach(parent, targets, known, stack)  # sets known on the new nodes
+    longest = 0
+    for t in range(len(order)):
+        j1 = ends[order[t]]
+        longest = max(longest, indptr[j1 + 1] - indptr[j1] - 1)
+    below = np.empty(longest)
+    t = len(order) - 1
+    while t >= 0:
+        j1 = ends[order[t]]
+        low = t  # the new columns of this supernode: order[low..t]
+        while low > 0 and order[low - 1] == order[low] - 1 and ends[order[low - 1]] == j1:
+            low -= 1
+        first = indptr[j1] + 1
+        h = indptr[j1 + 1] - first
+        for p in range(h):
+            below[p] = y[indices[first + p]]
+        for u in range(t, low - 1, -1):
+            c = order[u]
+            s = y[c]
+            q = indptr[c] + 1
+            for i in range(c + 1, j1 + 1):
+                s -= data[q] * y[i]
+                q += 1
+            for p in range(h):
+                s -= data[q + p] * below[p]
+            y[c] = s
+        t = low - 1
+    out = np.empty(len(targets))
+    for t in range(len(targets)):
+        out[t] = y[targets[t]]
+    return out
+
+
+@njit(**JIT)
 def sparse_dots(offsets, indices, values, dense):
     """Dot products of the sparse vectors k (entries offsets[k]:offsets[k+1] of indices,
     values) with one dense vector."""

@@ -28,7 +28,7 @@ def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
     before = set(stepping.write_row.signatures)
     recording(tips, "tip_state")
     recording(stepping, "paper_steps")
-    recording(factor, "unit_lower_transpose_solve_at")
+    recording(factor, "supernodal_transpose_solve_at")
     sp = square_plate(0.1, 0.16, 1.0, 4e-3, 0.012, 1e6, 1e10, 1e10)
     solver = ImplicitSolver.for_specimen(sp)
     settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.02, scheme="paper",

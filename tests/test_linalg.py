@@ -9,7 +9,8 @@ import scipy.sparse as sp
 
 from conftest import crack_line
 from demfat.linalg import (elimination_tree, sparse_triangular_solve,
-                           supernodal_unit_lower_solve, supernode_ends)
+                           supernodal_transpose_solve_at, supernodal_unit_lower_solve,
+                           supernode_ends, unit_lower_transpose_solve_at)
 from demfat.solvers.factor import SparseFactor
 from demfat.solvers.implicit import ImplicitSolver
 
@@ -97,6 +98,36 @@ def test_supernodal_solve_is_the_column_solve_bit_for_bit(plate_factory):
                                           work, factor._mark, factor._stack)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
         assert not work.any() and not factor._mark.any()
+
+
+def test_supernodal_back_substitution_is_the_column_one_bit_for_bit(plate_factory):
+    """``supernodal_transpose_solve_at`` gives the entries, and leaves y and the known marks,
+    of ``unit_lower_transpose_solve_at`` bit for bit on the cracked d = 4 mm plate's L, over
+    three calls on one y (the later ones reusing the reach of the earlier, some of their
+    supernodes known in part)."""
+    factor = ImplicitSolver.for_specimen(plate_factory(4e-3))._ref.k0
+    n = len(factor._work)
+    rng = np.random.default_rng(5)
+    y0 = rng.normal(size=n)
+    calls = [np.asarray(t, np.int64) for t in (rng.choice(n, 3, False), [0, n // 2, n - 1],
+                                                  rng.choice(n, 20, False))]
+    runs = []
+    for supernodal in (False, True):
+        y, known = y0.copy(), np.zeros(n, np.bool_)
+        got = []
+        for targets in calls:
+            if supernodal:
+                got.append(supernodal_transpose_solve_at(*factor._l, factor.supernodes(),
+                                                         factor._parent, y, known, targets,
+                                                         factor._stack))
+            else:
+                got.append(unit_lower_transpose_solve_at(*factor._l, factor._parent, y, known,
+                                                         targets, factor._stack))
+        runs.append((got, y, known))
+    (got_a, y_a, known_a), (got_b, y_b, known_b) = runs
+    assert all(np.array_equal(a, b) for a, b in zip(got_a, got_b))
+    assert np.array_equal(y_a, y_b) and np.array_equal(known_a, known_b)
+    assert 0 < known_a.sum() < n
 
 
 ROUTES = [("cholmod", True), ("superlu", True), ("superlu", False)]

@@ -18,7 +18,8 @@ import numpy as np
 from demfat.interrupt import TWO_CORES, both
 from demfat.solvers.cholmod_lib import DirectFactor, library, release_pages, supernodes
 from demfat.linalg import (permuted_elimination_tree, reach, sparse_triangular_solve,
-                           supernodal_unit_lower_solve, supernode_ends,
+                           supernodal_transpose_solve_at, supernodal_unit_lower_solve,
+                           supernode_ends,
                            unit_lower_from_cholesky, unit_lower_from_supernodes,
                            unit_lower_solve, unit_lower_transpose_solve,
                            unit_lower_transpose_solve_at)
@@ -263,6 +264,10 @@ class SparseFactor:
         """Entries ``dofs`` of the x of ``partial``: the backward solve restricted to what
         they depend on (a few thousand nodes of n), reusing what earlier calls computed."""
         y, known = partial
+        ends = self.supernodes()
+        if ends is not None:
+            return supernodal_transpose_solve_at(*self._l, ends, self._parent, y, known,
+                                                 self._perm_c[dofs], self._stack)
         return unit_lower_transpose_solve_at(*self._l, self._parent, y, known,
                                              self._perm_c[dofs], self._stack)
 
