@@ -393,9 +393,9 @@ def _own(factor, union, rows, scratch):
 
 #: Bytes of the zero buffer a thread keeps for batched solves (``Scratch.dense``).
 SCRATCH_KEPT = 64 << 20
-#: Entries of L from which ``split_together`` solves in two halves at once: at 16,000
-#: particles (2.5e6) the solve takes about a millisecond, little more than a thread's start.
-SPLIT_MIN = 5_000_000
+#: Entries of L from which ``split_together`` solves in two halves at once: below it the
+#: second thread's start costs more than the half it takes (docs/performance.md).
+SPLIT_MIN = 2_000_000
 
 #: Below this many particles minimum degree alone is cheaper than ordering twice.
 DISSECTION_MIN = 50_000
