@@ -45,8 +45,10 @@ def write_state(f, arrays: dict, attrs: dict, written: dict | None = None) -> No
         elif not _write_changed(ds, value, None if written is None else written.get(name)):
             ds.resize(value.shape)
             ds[...] = value
-        if written is not None:
-            written[name] = value.copy()
+        if written is not None:  # a copy of the long 1-D arrays only, the others written whole
+            written.pop(name, None)
+            if _chunked(value):
+                written[name] = value.copy()
     attrs = dict(attrs)
     rows = attrs.pop("rows")
     g.attrs.update(attrs)
@@ -54,11 +56,16 @@ def write_state(f, arrays: dict, attrs: dict, written: dict | None = None) -> No
     f.flush()
 
 
+def _chunked(value) -> bool:
+    """Whether ``value`` is a long 1-D array of 8-byte items, written chunk by chunk."""
+    return value.ndim == 1 and len(value) > STATE_CHUNK and value.itemsize == 8
+
+
 def _write_changed(ds, value, old) -> bool:
     """Write into ``ds``, which holds ``old``, the chunks of the long 1-D ``value`` that differ
     from it bit for bit; False (nothing written) where that does not apply."""
-    if (old is None or value.ndim != 1 or len(value) <= STATE_CHUNK or old.shape != value.shape
-            or ds.shape != value.shape or old.dtype != value.dtype or value.itemsize != 8):
+    if (old is None or not _chunked(value) or old.shape != value.shape
+            or ds.shape != value.shape or old.dtype != value.dtype):
         return False
     changed = np.flatnonzero(old.view(np.uint64) != value.view(np.uint64))
     for c in np.unique(changed // STATE_CHUNK).tolist():
