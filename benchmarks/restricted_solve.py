@@ -26,6 +26,7 @@ from demfat.linalg import (sparse_triangular_solve, supernodal_transpose_solve_a
                            supernodal_unit_lower_solve, unit_lower_transpose_solve_at)
 from demfat.paper import plate_case  # noqa: E402
 from demfat.simulation import build_specimen  # noqa: E402
+from demfat.solvers.factor import union_right_hand_sides  # noqa: E402
 from demfat.solvers import make_solver  # noqa: E402
 
 
@@ -42,14 +43,8 @@ def nearest_contacts(specimen, per_tip=3):
 
 def right_hand_sides(ref, contacts):
     """(factor rows, values (k, 2 m)) of the contacts' (n, s) vectors, as ``split_many``."""
-    dofs, bn, bs = ref.rows(contacts)
-    rows = np.unique(dofs[(bn != 0) | (bs != 0)])
-    coef = np.zeros((len(rows), 2 * len(contacts)))
-    for k in range(len(contacts)):
-        keep = (bn[k] != 0) | (bs[k] != 0)
-        at = np.searchsorted(rows, dofs[k][keep])
-        coef[at, 2 * k], coef[at, 2 * k + 1] = bn[k][keep], bs[k][keep]
-    return ref.k0._perm_r[rows], coef
+    dofs, coef = union_right_hand_sides(ref.pairs(contacts))
+    return ref.k0._perm_r[dofs], coef
 
 
 def main():

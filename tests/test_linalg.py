@@ -11,7 +11,7 @@ from conftest import crack_line
 from demfat.linalg import (elimination_tree, sparse_triangular_solve,
                            supernodal_transpose_solve_at, supernodal_unit_lower_solve,
                            supernode_ends, unit_lower_transpose_solve_at)
-from demfat.solvers.factor import SparseFactor
+from demfat.solvers.factor import SparseFactor, union_right_hand_sides
 from demfat.solvers.implicit import ImplicitSolver
 
 
@@ -83,13 +83,7 @@ def test_supernodal_solve_is_the_column_solve_bit_for_bit(plate_factory):
                                      - sp_.packing.positions[sp_.packing.contacts[
                                          sp_.tips[0], 0]], axis=1))
     for ids in (near[:1], near[:3], near[:8], rng.choice(sp_.packing.n_contacts, 5, False)):
-        dofs, bn, bs = ref.rows(ids)
-        rows = np.unique(dofs[(bn != 0) | (bs != 0)])
-        coef = np.zeros((len(rows), 2 * len(ids)))
-        for k in range(len(ids)):
-            at = np.searchsorted(rows, dofs[k])
-            keep = (bn[k] != 0) | (bs[k] != 0)
-            coef[at[keep], 2 * k], coef[at[keep], 2 * k + 1] = bn[k][keep], bs[k][keep]
+        rows, coef = union_right_hand_sides(ref.pairs(ids))
         start = factor._perm_r[rows]
         work = np.zeros((len(factor._work), coef.shape[1]))
         want = sparse_triangular_solve(*factor._l, factor._udiag, True, factor._parent,
@@ -469,17 +463,6 @@ def test_reach_is_the_sorted_union_of_tree_paths():
     assert mark.sum() == len(want) + len(premarked)
 
 
-def _contact_pairs(ref, ids):
-    """(dofs, coefficients (k, 2)) of each contact's (n, s) vectors, as ``prefetch`` makes
-    them for ``split_many``."""
-    pairs = []
-    for c in ids:
-        dofs, bn, bs = ref.rows([c])
-        keep = (bn[0] != 0) | (bs[0] != 0)
-        pairs.append((dofs[0][keep], np.column_stack([bn[0][keep], bs[0][keep]])))
-    return pairs
-
-
 @pytest.mark.parametrize("backend, symmetric", ROUTES)
 def test_batched_split_is_each_contacts_own_bit_for_bit(plate_factory, monkeypatch, backend,
                                                         symmetric):
@@ -493,7 +476,7 @@ def test_batched_split_is_each_contacts_own_bit_for_bit(plate_factory, monkeypat
     factor._symmetric = symmetric
     p, q = sp_.packing.contacts[sp_.tips[0]]
     shared = np.flatnonzero((sp_.packing.contacts == p).any(1))[:2]
-    pairs = _contact_pairs(ref, [*shared.tolist(), int(sp_.tips[1]), 5, 900])
+    pairs = ref.pairs([*shared.tolist(), int(sp_.tips[1]), 5, 900])
     together = factor.split_many(pairs)
     for pair, got in zip(pairs, together):
         alone = factor.split(*pair)
@@ -517,7 +500,7 @@ def test_two_halves_on_two_threads_are_the_one_solve_bit_for_bit(plate_factory, 
     ref, factor = solver._ref, solver._ref.k0
     ids = [int(sp_.tips[1]), *np.flatnonzero((sp_.packing.contacts == sp_.packing.contacts[
         sp_.tips[0], 0]).any(1))[:3].tolist(), 5, 900, int(sp_.tips[0])]
-    pairs = _contact_pairs(ref, ids)
+    pairs = ref.pairs(ids)
     one = factor.split_many(pairs)
     assert factor._scratch[1] is None  # below SPLIT_MIN: one solve
     monkeypatch.setattr(factor_module, "SPLIT_MIN", 0)

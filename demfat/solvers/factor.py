@@ -350,12 +350,19 @@ def split_together(factor, pairs):
     return out
 
 
-def _split(f, pairs, scratch):
-    """``split_together`` of ``pairs`` in one solve on ``scratch``."""
+def union_right_hand_sides(pairs):
+    """(dofs, coefficients (k, 2 m)) of m pairs (dofs, coef (., 2)) on the union of their
+    dofs: the right-hand sides of one batched solve."""
     dofs = np.unique(np.concatenate([d for d, _ in pairs]))
     coef = np.zeros((len(dofs), 2 * len(pairs)))
     for j, (d, c) in enumerate(pairs):
         coef[np.searchsorted(dofs, d), 2 * j:2 * j + 2] = c
+    return dofs, coef
+
+
+def _split(f, pairs, scratch):
+    """``split_together`` of ``pairs`` in one solve on ``scratch``."""
+    dofs, coef = union_right_hand_sides(pairs)
     work, mark, stack = scratch.dense(coef.shape[1]), scratch.mark, scratch.stack
     ends = f.supernodes()
     if ends is not None:

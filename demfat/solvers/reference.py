@@ -180,15 +180,18 @@ class Reference:
         new = [c for c in dict.fromkeys(contacts) if c not in self._split]
         for start in range(0, len(new), BATCH):
             part = new[start:start + BATCH]
-            dofs, bn, bs = self.rows(part)
-            pairs = []
-            for i in range(len(part)):
-                keep = (bn[i] != 0.0) | (bs[i] != 0.0)
-                pairs.append((dofs[i][keep], np.column_stack([bn[i][keep], bs[i][keep]])))
-            for c, ((vn, wn), (vs, ws)) in zip(part, self.k0.split_many(pairs)):
+            for c, ((vn, wn), (vs, ws)) in zip(part, self.k0.split_many(self.pairs(part))):
                 self._split[c] = (vn, vs, wn, ws)
         for c in list(self._split)[:max(0, len(self._split) - max(FACTORS_KEPT, len(new)))]:
             del self._split[c]  # the least recently used
+
+    def pairs(self, contacts):
+        """(reduced dofs, coefficients (k, 2) of delta_n and delta_s) of each contact's
+        vectors, the constrained dofs left out: what ``SparseFactor.split_many`` takes."""
+        dofs, bn, bs = self.rows(contacts)
+        keep = (bn != 0.0) | (bs != 0.0)
+        return [(dofs[i][keep[i]], np.column_stack([bn[i][keep[i]], bs[i][keep[i]]]))
+                for i in range(len(dofs))]
 
     def vectors(self, contacts):
         """The V factors (n, s) of ``contacts``, in order."""
