@@ -522,27 +522,46 @@ def test_two_halves_on_two_threads_are_the_one_solve_bit_for_bit(plate_factory, 
     assert np.array_equal(columns.dots_many(dense, 1), whole) and whole.shape == (13, 3)
 
 
-def test_batched_couplings_are_each_contacts_own(plate_factory):
-    """``Base.couplings`` of several contacts, some with rows of earlier base columns
-    stored, equals the dots of every base W factor with each one's V factors, bit for bit."""
+def _fresh_couplings(base, ref, c):
+    """Contact c's rows of P computed afresh: every base W factor dotted with its V factors."""
+    fresh = np.empty((2 * len(base.ids), 2))
+    for j, v in enumerate(ref.factors(c)[:2]):
+        fresh[:, j] = base.w_cols.dots(ref.k0.scatter(v))
+        ref.k0.clear(v)
+    return fresh
+
+
+def test_couplings_of_recent_candidates_are_kept_across_commits(plate_factory, monkeypatch):
+    """The P rows of contacts weighed before a commit (not active) are kept across it, up to
+    ``FACTORS_KEPT`` contacts, the least recently used dropped: weighed again with new ones,
+    only the base columns added since are dotted for them, in batches of one start each, and
+    every contact's rows equal the dots of every base W factor with its V factors computed
+    afresh, bit for bit."""
+    from demfat.solvers import low_rank
+
+    monkeypatch.setattr(low_rank, "FACTORS_KEPT", 4)
     sp_ = plate_factory(4e-3)
     solver = ImplicitSolver.for_specimen(sp_)
     line = np.array([crack_line(sp_, 0), crack_line(sp_, 1)])
     base, ref = solver._base, solver._ref
     solver.set_damage(line[:, 3], [0.3, 0.6])
     solver.commit()
-    early = [int(line[0, 6]), int(line[1, 6])]
-    base.couplings(early)  # stored against the first base columns
+    seen = [int(c) for c in (line[0, 6], line[1, 6], 5, 900, 7)]
+    base.couplings(seen)
+    base.couplings(seen[1:])  # contact seen[0] the least recently used
     solver.set_damage(line[:, 4], [0.2, 0.5])
-    solver.commit()
-    contacts = [*early, int(line[0, 8]), 5, 900, int(line[1, 9]), 7, 11, 13, 17]
+    solver.commit()  # active: line[:, 4]; kept besides them: the 2 most recent of seen
+    assert set(base._coupling) == {*line[:, 4].tolist(), 900, 7}
+    starts = []
+    dots_many = low_rank.SparseColumns.dots_many
+    monkeypatch.setattr(low_rank.SparseColumns, "dots_many",
+                        lambda self, dense, start=0: starts.append((start, dense.shape[1]))
+                        or dots_many(self, dense, start))
+    contacts = [900, 11, 7, seen[0], 13, int(line[0, 8]), int(line[1, 9]), 17, 5]
     got = base.couplings(contacts)
+    assert sorted(starts) == [(0, 14), (4, 4)]  # the seven new from 0, the two kept from 4
     for c, rows in zip(contacts, got):
-        fresh = np.empty((2 * len(base.ids), 2))
-        for j, v in enumerate(ref.factors(c)[:2]):
-            fresh[:, j] = base.w_cols.dots(ref.k0.scatter(v))
-            ref.k0.clear(v)
-        assert np.array_equal(rows, fresh)
+        assert np.array_equal(rows, _fresh_couplings(base, ref, c))
 
 
 def test_tip_displacements_from_the_capacitance_system_equal_the_field(plate_factory,

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from demfat.errors import SingularStiffness
 from demfat.interrupt import TWO_CORES, both
 from demfat.linalg import sparse_dots, sparse_dots_many
-from demfat.solvers.reference import BATCH
+from demfat.solvers.reference import BATCH, FACTORS_KEPT
 
 #: Reciprocal condition number below which a capacitance matrix is taken as singular.
 RCOND_MIN = 1e-12
@@ -89,6 +89,18 @@ class SparseColumns:
         return np.concatenate([first, second])
 
 
+def _batches(contacts, done):
+    """``contacts`` in batches of up to ``BATCH`` with the same count ``done`` of rows known:
+    a batch reads the base columns from there on once for all its contacts."""
+    out = []
+    for c in sorted(contacts, key=done.get):
+        if out and len(out[-1]) < BATCH and done[out[-1][0]] == done[c]:
+            out[-1].append(c)
+        else:
+            out.append([c])
+    return out
+
+
 class Base:
     """Contacts in the order they entered (``ids``, in ``batches``), G0 = U_b^T K0^-1 U_b,
     hb = U_b^T yg, hx = U_b^T x0, the capacitance factorisation at the committed damage
@@ -114,14 +126,17 @@ class Base:
     def couplings(self, contacts):
         """Each contact c's rows of P = U_b^T K0^-1 U_a, (2 m, 2): the W factor of every base
         column dotted with c's V factors. Each entry is a K0 form of one pair of contacts and
-        never changes, so only the base columns added since c's last call are computed; the
-        base columns are read once for ``BATCH`` contacts (``sparse_dots_many``)."""
+        never changes, so only the base columns added since c's last call are computed, read
+        once for a batch of contacts (``_batches``, ``sparse_dots_many``). The rows of the
+        contacts used most recently are kept (``retain_coupling``): a tip move weighs again
+        about four of the ten candidates of the move before."""
         total = 2 * len(self.ids)
+        for c in dict.fromkeys(contacts):  # the most recently used last
+            if c in self._coupling:
+                self._coupling[c] = self._coupling.pop(c)
         done = {c: len(self._coupling.get(c, ())) for c in contacts}
-        todo = [c for c in dict.fromkeys(contacts) if done[c] < total]
-        for start in range(0, len(todo), BATCH):
-            part = todo[start:start + BATCH]
-            first = min(done[c] for c in part)
+        for part in _batches([c for c in dict.fromkeys(contacts) if done[c] < total], done):
+            first = done[part[0]]
             vectors = [v for c in part for v in self._ref.factors(c)[:2]]
             dense = self._ref.k0.scratch(len(vectors))
             for r, (idx, val) in enumerate(vectors):
@@ -136,14 +151,18 @@ class Base:
         return [self._coupling.get(c, np.empty((0, 2))) for c in contacts]
 
     def retain_coupling(self, contacts):
-        """Keep the stored P rows of ``contacts`` only (the active set at a commit)."""
-        self._coupling = {c: self._coupling[c] for c in contacts if c in self._coupling}
+        """Keep the stored P rows of ``contacts`` (the active set at a commit) and of the
+        most recently used others, up to ``FACTORS_KEPT`` contacts in all."""
+        keep = set(contacts)
+        others = [c for c in self._coupling if c not in keep]
+        drop = set(others[:max(0, len(self._coupling) - max(FACTORS_KEPT, len(keep)))])
+        self._coupling = {c: rows for c, rows in self._coupling.items() if c not in drop}
 
     def absorb(self, update, damage):
         """At a commit: the contacts of the active ``update`` (solved) whose ``damage`` differs
         from D0 and that are not in the base yet enter it, as one batch."""
         active = list(update.contacts)
-        self.retain_coupling(active)  # the tips go on; a broken one is never active again
+        self.retain_coupling(active)  # the tips go on, and recent candidates may come again
         new = [k for k, c in enumerate(active)
                if damage[c] != self._ref.d0[c] and c not in self.pos]
         if new:
