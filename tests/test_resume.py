@@ -130,31 +130,48 @@ def test_state_older_than_the_rows(tmp_path):
 
 def test_sigint_then_resume(tmp_path):
     """A real SIGINT to `demfat run` mid-loop: exit 130, status interrupted; `--resume`
-    completes it with the uninterrupted run's history."""
+    completes it with the uninterrupted run's history. A signal that lands in the set-up
+    (a loaded machine: the partial file exists before the factorisation ends) leaves no
+    result, as documented, and is sent again later in a new run."""
     case = smoke(tmp_path, fatigue={"scheme": "paper", "step_control": "fixed",
                                     "dD_max": 1e-4})
     run_case(load_case(case), tmp_path / "full.h5")
     out = tmp_path / "part.h5"
-    proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", case, "-o", out, "-q"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while not any(h5py.is_hdf5(p) for p in tmp_path.glob("part.h5.*.partial")
-                      if p.stat().st_size):
-            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
-            time.sleep(0.01)
-        time.sleep(0.05)  # into the loop (about 2 s on an idle machine)
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=60)
-    finally:
-        proc.kill()
+    for delay in (0.05, 0.5, 2.0):  # after the partial file appears (the loop: about 2 s idle)
+        stderr = _interrupted_run(case, out, tmp_path, delay)
+        if out.exists():
+            break
+        assert "during the set-up; no result written" in stderr, stderr
+        assert not list(tmp_path.glob("part.h5*"))
+    else:
+        pytest.skip("every signal reached the run in its set-up")
     with h5py.File(out, "r") as f:
         status = f.attrs["status"]
     if status == "complete":
         pytest.skip("the run ended before the signal reached it")
-    assert proc.returncode == 130 and status == "interrupted"
+    assert status == "interrupted"
     assert run_case(load_case(case), resume=out).status == "complete"
     assert_same_run(tmp_path / "full.h5", out)
+
+
+def _interrupted_run(case, out, folder, delay):
+    """Standard error of `demfat run case -o out` sent SIGINT ``delay`` s after its partial
+    file appears in ``folder``; the exit code asserted 130."""
+    proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", case, "-o", out, "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not any(h5py.is_hdf5(p) for p in folder.glob(f"{out.name}.*.partial")
+                      if p.stat().st_size):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.01)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 or (out.exists() and proc.returncode == 0), stderr
+    return stderr
 
 
 @pytest.fixture(scope="module")
