@@ -26,7 +26,8 @@ ASSEMBLY_CHUNK = 65_536
 BATCH = 8
 #: Contacts whose sparse factors are kept (the tips, the candidates of the last tip moves):
 #: the least recently used beyond these are dropped, and computed again if asked for. The
-#: base keeps its own copy of its contacts' factors (``low_rank.Base``).
+#: base keeps its own copy of its contacts' factors, and the couplings to it of as many
+#: contacts (``low_rank.Base``).
 FACTORS_KEPT = 256
 
 
