@@ -131,8 +131,9 @@ def test_state_older_than_the_rows(tmp_path):
 def test_sigint_then_resume(tmp_path):
     """A real SIGINT to `demfat run` mid-loop: exit 130, status interrupted; `--resume`
     completes it with the uninterrupted run's history. A signal that lands in the set-up
-    (a loaded machine: the partial file exists before the factorisation ends) leaves no
-    result, as documented, and is sent again later in a new run."""
+    (on a slow machine the partial file's first bytes come while the lattice is still being
+    written into it, before the loop) leaves no result, as documented, and is sent again
+    later in a new run."""
     case = smoke(tmp_path, fatigue={"scheme": "paper", "step_control": "fixed",
                                     "dD_max": 1e-4})
     run_case(load_case(case), tmp_path / "full.h5")
@@ -156,7 +157,7 @@ def test_sigint_then_resume(tmp_path):
 
 def _interrupted_run(case, out, folder, delay):
     """Standard error of `demfat run case -o out` sent SIGINT ``delay`` s after its partial
-    file appears in ``folder``; the exit code asserted 130."""
+    file appears in ``folder``; the exit code asserted 130 (0 where the run ended first)."""
     proc = subprocess.Popen([sys.executable, "-m", "demfat", "run", case, "-o", out, "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
