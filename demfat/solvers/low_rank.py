@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from demfat.errors import SingularStiffness
 from demfat.interrupt import TWO_CORES, both
 from demfat.linalg import sparse_dots, sparse_dots_many
-from demfat.solvers.reference import BATCH, FACTORS_KEPT
+from demfat.solvers.reference import BATCH, FACTORS_KEPT, drop_least_recent
 
 #: Reciprocal condition number below which a capacitance matrix is taken as singular.
 RCOND_MIN = 1e-12
@@ -153,10 +153,7 @@ class Base:
     def retain_coupling(self, contacts):
         """Keep the stored P rows of ``contacts`` (the active set at a commit) and of the
         most recently used others, up to ``FACTORS_KEPT`` contacts in all."""
-        keep = set(contacts)
-        others = [c for c in self._coupling if c not in keep]
-        drop = set(others[:max(0, len(self._coupling) - max(FACTORS_KEPT, len(keep)))])
-        self._coupling = {c: rows for c, rows in self._coupling.items() if c not in drop}
+        drop_least_recent(self._coupling, FACTORS_KEPT, set(contacts))
 
     def absorb(self, update, damage):
         """At a commit: the contacts of the active ``update`` (solved) whose ``damage`` differs

@@ -31,6 +31,15 @@ BATCH = 8
 FACTORS_KEPT = 256
 
 
+def drop_least_recent(kept, count, protected=()):
+    """Delete from the dict ``kept`` (in the order of use, the most recently used last) its
+    least recently used entries beyond ``count``, or beyond the number ``protected``, never
+    those in ``protected``."""
+    spare = [c for c in kept if c not in protected]
+    for c in spare[:max(0, len(kept) - max(count, len(protected)))]:
+        del kept[c]
+
+
 def _reduced_stiffness(packing, kn, ks, damage, reduced, n):
     """K(damage) on the free dofs (CSC, n x n; ``reduced`` maps a full dof to its free one,
     n for a constrained one). The triplets are made chunk by chunk of contacts (the 6 x 6
@@ -183,8 +192,7 @@ class Reference:
             part = new[start:start + BATCH]
             for c, ((vn, wn), (vs, ws)) in zip(part, self.k0.split_many(self.pairs(part))):
                 self._split[c] = (vn, vs, wn, ws)
-        for c in list(self._split)[:max(0, len(self._split) - max(FACTORS_KEPT, len(new)))]:
-            del self._split[c]  # the least recently used
+        drop_least_recent(self._split, max(FACTORS_KEPT, len(new)))
 
     def pairs(self, contacts):
         """(reduced dofs, coefficients (k, 2) of delta_n and delta_s) of each contact's
