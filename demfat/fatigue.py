@@ -40,6 +40,10 @@ from demfat.schemes import FinalFracture
 from demfat.tips import TipState, init_partial, start_contacts
 from demfat.tipsearch import TipSearch
 
+#: s of wall time at least between two states stored after blocks of rows (the first step and
+#: a stop always store one): a short run does not pay for checkpoints it would never resume.
+STATE_INTERVAL = 1.0
+
 #: Datasets of the history, one row per step: name -> (per tip, units, description).
 HISTORY = {
     "N": (False, "cycles", "number of loading cycles"),
@@ -150,7 +154,8 @@ def run_fatigue(specimen, solver, settings: FatigueSettings, delta_bar_intact: f
 
     ``on_state(arrays, attrs)`` (``demfat.loopstate.capture``) receives the loop's state
     between two steps, after the history rows up to it have gone to ``on_records``: at the
-    first step, after each block of rows and when the run stops on ``should_stop``.
+    first step, after a block of rows once STATE_INTERVAL has passed since the last state,
+    and when the run stops on ``should_stop``.
     ``resume`` = (arrays, attrs) of such a state, and the loop goes on from there, with the
     solver built as for a new run: the rows that follow are those the run would have written.
     A stop request ends the run at the next such point (after a tip move in progress);
@@ -199,6 +204,7 @@ class _Loop:
         self.blocks = None if settings.spectrum is None else Blocks(settings.spectrum, settings)
         self.tip_move_time, self.tip_moves, self.last_report = 0.0, 0, 0
         self.ends = np.zeros(specimen.n_tips, np.bool_)
+        self.last_state = -np.inf  #: perf_counter() when the last state was stored
 
     def record(self, history, dn_step):
         """Append the current state as a history row; returns a / ref_length."""
@@ -244,13 +250,17 @@ class _Loop:
 
     def checkpoint(self, history):
         """Between two steps: a full row buffer goes to the sink; the state goes to
-        ``on_state`` after rows went out since the last one, and when a stop was asked for
-        (which then ends the run: KeyboardInterrupt)."""
+        ``on_state`` after rows went out since the last one if STATE_INTERVAL has passed
+        since it, and when a stop was asked for (which then ends the run:
+        KeyboardInterrupt)."""
         if history.n == history.size:
             history.flush()
         if self.on_state is not None and (history.flushed or self.stop_requested):
-            history.flush()
-            self.on_state(*loopstate.capture(self, history.written))
+            now = time.perf_counter()
+            if self.stop_requested or now - self.last_state >= STATE_INTERVAL:
+                history.flush()
+                self.on_state(*loopstate.capture(self, history.written))
+                self.last_state = now
             history.flushed = False
         if self.stop_requested:
             raise KeyboardInterrupt

@@ -25,6 +25,15 @@ from demfat.simulation import run_case
 SMOKE = tomllib.loads((CASES / "smoke.toml").read_text())
 
 
+@pytest.fixture(autouse=True)
+def state_at_every_block(monkeypatch):
+    """A state stored after every block of rows, however fast (fatigue.STATE_INTERVAL), as on
+    a long run: the tests stop and resume at those states."""
+    from demfat import fatigue
+
+    monkeypatch.setattr(fatigue, "STATE_INTERVAL", 0.0)
+
+
 def smoke(tmp_path, name="case", **sections):
     """The smoke plate with some keys changed (section -> {key: value})."""
     case = {k: dict(v) if isinstance(v, dict) else v for k, v in SMOKE.items()}
@@ -109,10 +118,16 @@ def test_two_tips_on_a_hexagonal_packing(tmp_path):
     assert_same_run(full, resumed)
 
 
-def test_state_older_than_the_rows(tmp_path):
+@pytest.mark.parametrize("interval, rows", [(0.0, 4097), (1e9, 1)],
+                         ids=["every-block", "first-step-only"])
+def test_state_older_than_the_rows(tmp_path, monkeypatch, interval, rows):
     """An interrupt that lands mid-step (a second Ctrl-C, here raised from the progress
-    report) keeps the rows computed and the state of the last block of rows (4096); the
-    resumed run drops the rows after that state and computes them again."""
+    report) keeps the rows computed and the last state stored: that of the last block of rows
+    (4096) or, where STATE_INTERVAL has not passed since the first step, the first step's;
+    the resumed run drops the rows after that state and computes them again."""
+    from demfat import fatigue
+
+    monkeypatch.setattr(fatigue, "STATE_INTERVAL", interval)
     case = load_case(smoke(tmp_path, fatigue={"scheme": "paper"}))
     run_case(case, tmp_path / "full.h5")
 
@@ -123,7 +138,7 @@ def test_state_older_than_the_rows(tmp_path):
     part = run_case(case, tmp_path / "part.h5", on_progress=hard_stop)
     assert part.status == "interrupted" and part.steps >= 4300
     with h5py.File(tmp_path / "part.h5", "r") as f:
-        assert f["state"].attrs["rows"] == 4097 < len(f["history/N"])
+        assert f["state"].attrs["rows"] == rows < len(f["history/N"])
     assert run_case(case, resume=tmp_path / "part.h5").status == "complete"
     assert_same_run(tmp_path / "full.h5", tmp_path / "part.h5")
 
