@@ -41,7 +41,7 @@ def bond_graph(contacts, n_particles):
     return BondGraph(indptr, other[order], ids[order], contacts)
 
 
-def _rows(graph, discs):
+def disc_bonds(graph, discs):
     """(neighbours, bonds) of every bond of particles ``discs``, concatenated."""
     starts = graph.indptr[discs]
     counts = graph.indptr[discs + 1] - starts
@@ -71,7 +71,7 @@ def neighbourhood(graph, damage, around, hops):
 
 def touching(graph, damage, discs):
     """Sorted intact contacts with an end among particles ``discs``."""
-    bonds = np.unique(_rows(graph, discs)[1])
+    bonds = np.unique(disc_bonds(graph, discs)[1])
     return bonds[damage[bonds] < 1.0]
 
 

@@ -26,7 +26,7 @@ a loaded free body is a specimen that has come apart, refused as a singular stif
 
 import numpy as np
 
-from demfat.bond_graph import detached_near, neighbourhood, touching
+from demfat.bond_graph import detached_near, disc_bonds, neighbourhood, touching
 from demfat.contact import stiffness_triplets
 from demfat.errors import SingularStiffness
 
@@ -38,6 +38,10 @@ NULL_TOL = 1e-10
 #: Factor over NULL_TOL by which the Cholesky bound must clear it for a neighbourhood to be
 #: taken as free of null modes without the eigensolver: well above its round-off (~1e-16).
 CERTAIN = 10.0
+#: Shear over normal stiffness of a bond from which it counts as pinning its contact point
+#: in the graph test of a rigid neighbourhood (``_held_rigidly``); weaker bonds go to the
+#: eigensolver.
+SHEAR_MIN = 1e-3
 #: Load on a mode, relative to the largest load on any disc, above which it is loaded.
 LOAD_TOL = 1e-9
 
@@ -94,15 +98,38 @@ def _no_null_space(k):
     return not info and 1.0 / (inverse ** 2).sum() > CERTAIN * NULL_TOL * np.linalg.norm(k)
 
 
-def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
-    """Dofs (3 p + k, k = 0 u_x, 1 u_y, 2 theta) to fix that remove the zero-energy modes
-    local to the ``hops``-bond neighbourhood of discs ``around`` (``graph``: the packing's
-    BondGraph); ``fixed_dofs`` are already held. ``load`` is the (3 n,) load in the
-    stiffness's dofs. The intact bonds enter at full stiffness: the null space of a sum of
-    positive multiples of b b^T does not depend on the multiples, so the pins depend on which
-    bonds are broken, not on the others' damage."""
-    damage = np.asarray(damage, float)
-    region = neighbourhood(graph, damage, np.asarray(around, np.int64), hops)
+def _held_rigidly(graph, kn, ks, damage, region):
+    """True if, with the discs beyond ``region`` (sorted) held, every disc of it is held
+    too: a bond pins its two discs together at its contact point (normal and shear springs,
+    ``SHEAR_MIN``), and a disc with two distinct points pinned to held discs has no rigid
+    motion left in the plane. Grown disc by disc from the discs beyond until none is added;
+    a sufficient condition for the region's stiffness to have no null space, at the cost of
+    a walk over its bonds instead of a dense factorisation."""
+    counts = graph.indptr[region + 1] - graph.indptr[region]
+    disc = np.repeat(np.arange(len(region)), counts)
+    other, bonds = disc_bonds(graph, region)
+    usable = (damage[bonds] < 1.0) & (kn[bonds] > 0.0) & (ks[bonds] >= SHEAR_MIN * kn[bonds])
+    disc, other = disc[usable], _local(region, other[usable])  # -1: a disc beyond
+    pinned = np.bincount(disc[other < 0], minlength=len(region))  # bonds to discs held
+    inner = other >= 0
+    ends = [[] for _ in region]  # each disc's bonds to other discs of the region
+    for i, j in zip(disc[inner].tolist(), other[inner].tolist()):
+        ends[i].append(j)
+    held = pinned >= 2
+    queue = np.flatnonzero(held).tolist()
+    while queue:
+        for j in ends[queue.pop()]:
+            if not held[j]:
+                pinned[j] += 1
+                if pinned[j] >= 2:
+                    held[j] = True
+                    queue.append(j)
+    return bool(held.all())
+
+
+def region_stiffness(packing, graph, kn, ks, damage, fixed_dofs, region):
+    """(dofs, k): the dofs of discs ``region`` (sorted) less ``fixed_dofs``, and the dense
+    stiffness over them of the intact bonds at full stiffness, the discs beyond held."""
     dofs = (3 * region[:, None] + np.arange(3)).ravel()
     dofs = dofs[~np.isin(dofs, fixed_dofs)]
     bonds = touching(graph, damage, region)
@@ -113,6 +140,22 @@ def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=
     keep = (rows >= 0) & (cols >= 0)
     k = np.zeros((len(dofs), len(dofs)))
     np.add.at(k, (rows[keep], cols[keep]), vals[keep])
+    return dofs, k
+
+
+def hinged_modes(packing, graph, kn, ks, damage, fixed_dofs, around, load, hops=HOPS):
+    """Dofs (3 p + k, k = 0 u_x, 1 u_y, 2 theta) to fix that remove the zero-energy modes
+    local to the ``hops``-bond neighbourhood of discs ``around`` (``graph``: the packing's
+    BondGraph); ``fixed_dofs`` are already held. ``load`` is the (3 n,) load in the
+    stiffness's dofs. The intact bonds enter at full stiffness: the null space of a sum of
+    positive multiples of b b^T does not depend on the multiples, so the pins depend on which
+    bonds are broken, not on the others' damage. A neighbourhood the graph test holds
+    rigidly (``_held_rigidly``) has none, and its stiffness is not formed."""
+    damage = np.asarray(damage, float)
+    region = neighbourhood(graph, damage, np.asarray(around, np.int64), hops)
+    if _held_rigidly(graph, kn, ks, damage, region):
+        return np.zeros(0, np.int64)
+    dofs, k = region_stiffness(packing, graph, kn, ks, damage, fixed_dofs, region)
     if not len(dofs) or _no_null_space(k):
         return np.zeros(0, np.int64)
     values, vectors = np.linalg.eigh(k)

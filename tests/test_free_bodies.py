@@ -332,3 +332,39 @@ def test_the_pins_depend_on_the_broken_bonds_only_and_a_repeated_search_is_remem
     for value in (1.0, 0.5, 1.0, 0.5, 1.0):
         solver.set_damage(bonds[1:2], value)
     assert len(calls) == 2 and len(solver._bodies.springs()) == 1
+
+
+def test_a_neighbourhood_the_graph_test_holds_rigidly_has_no_null_space(random_plate):
+    """The graph test (``mechanisms._held_rigidly``: a disc with two bonds to held discs is
+    held) against the eigenvalues of the neighbourhood's stiffness, on 300 random sets of
+    broken bonds within two bonds of the central disc (each broken with probability 0.1 to
+    0.7: discs and pairs left on one bond, arcs cut loose): every neighbourhood it holds
+    rigidly (101 of them) has its smallest eigenvalue far above NULL_TOL of its largest, and
+    the eigensolver finds zero-energy modes in most of the others (164 of 199); without shear
+    springs it holds nothing."""
+    from demfat import mechanisms
+    from demfat.bond_graph import neighbourhood
+
+    sp, disc = random_plate
+    pk = sp.packing
+    graph = bond_graph(pk.contacts, pk.n_particles)
+    near = neighbourhood(graph, sp.damage0, [disc], 2)
+    bonds = np.setdiff1d(bonds_of(pk, near), np.flatnonzero(sp.damage0 >= 1.0))
+    rng = np.random.default_rng(7)
+    rigid_ratios, mechanisms_found = [], 0
+    for trial in range(300):
+        damage = sp.damage0.copy()
+        damage[bonds[rng.random(len(bonds)) < 0.1 + 0.6 * (trial % 4) / 3]] = 1.0
+        region = neighbourhood(graph, damage, [disc], mechanisms.HOPS)
+        _, k = mechanisms.region_stiffness(pk, graph, sp.kn, sp.ks, damage, [], region)
+        values = np.linalg.eigvalsh(k)
+        ratio = values.min() / max(values.max(), 1e-300)  # a disc alone: k = 0
+        if mechanisms._held_rigidly(graph, sp.kn, sp.ks, damage, region):
+            rigid_ratios.append(ratio)
+        else:
+            mechanisms_found += ratio < mechanisms.NULL_TOL
+    assert len(rigid_ratios) > 60 and mechanisms_found > 60
+    assert min(rigid_ratios) > 2.5e-3  # a third of the smallest measured, 7.6e-3
+    # Without shear springs a bond pins nothing (every disc turns freely): never held.
+    region = neighbourhood(graph, sp.damage0, [disc], mechanisms.HOPS)
+    assert not mechanisms._held_rigidly(graph, sp.kn, 0.0 * sp.ks, sp.damage0, region)
