@@ -16,7 +16,9 @@ Two searches find such modes:
   discs within ``HOPS`` intact bonds of them with the discs beyond held fixed; its null space
   N (eigenvalues below ``NULL_TOL`` of the largest) holds every mode local to that
   neighbourhood, and the dofs S chosen by a QR factorisation of N^T with column pivoting
-  (Businger & Golub 1965, Numer. Math. 7:269-276) make N_S invertible.
+  (Businger & Golub 1965, Numer. Math. 7:269-276) make N_S invertible. A neighbourhood whose
+  discs its bonds hold rigidly, two pinned points each (``_held_rigidly``), has none, and
+  most do: their stiffness is not formed.
 
 Fixing S changes no force: any solution u of K u = f plus N c, with c chosen so that u_S = 0,
 is still a solution, so the fixed dofs carry no reaction and every bond's force is that of
