@@ -147,25 +147,32 @@ def test_sigint_then_resume(tmp_path):
     """A real SIGINT to `demfat run` mid-loop: exit 130, status interrupted; `--resume`
     completes it with the uninterrupted run's history. A signal that lands in the set-up
     (on a slow machine the partial file's first bytes come while the lattice is still being
-    written into it, before the loop) leaves no result, as documented, and is sent again
-    later in a new run."""
+    written into it, before the loop) leaves no result, as documented; one that comes after
+    the run ended finds it complete. Either way it is sent again in a new run, later or
+    earlier, halving the interval between the two until it lands in the loop."""
     case = smoke(tmp_path, fatigue={"scheme": "paper", "step_control": "fixed",
                                     "dD_max": 1e-4})
     run_case(load_case(case), tmp_path / "full.h5")
     out = tmp_path / "part.h5"
-    for delay in (0.05, 0.5, 2.0):  # after the partial file appears (the loop: about 2 s idle)
+    early, late, delay = 0.0, None, 0.05  # s after the partial file appears
+    for _ in range(8):
         stderr = _interrupted_run(case, out, tmp_path, delay)
-        if out.exists():
-            break
-        assert "during the set-up; no result written" in stderr, stderr
-        assert not list(tmp_path.glob("part.h5*"))
+        if not out.exists():
+            assert "during the set-up; no result written" in stderr, stderr
+            assert not list(tmp_path.glob("part.h5*"))
+            early = delay
+        else:
+            with h5py.File(out, "r") as f:
+                status = f.attrs["status"]
+            if status == "interrupted":
+                break
+            assert status == "complete"
+            out.unlink()
+            late = delay
+        delay = 10 * delay if late is None else (early + late) / 2
     else:
-        pytest.skip("every signal reached the run in its set-up")
-    with h5py.File(out, "r") as f:
-        status = f.attrs["status"]
-    if status == "complete":
-        pytest.skip("the run ended before the signal reached it")
-    assert status == "interrupted"
+        pytest.skip(f"no signal landed in the loop (in the set-up up to {early:.3g} s, "
+                    f"after the end from {late} s)")
     assert run_case(load_case(case), resume=out).status == "complete"
     assert_same_run(tmp_path / "full.h5", out)
 
