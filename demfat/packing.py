@@ -47,9 +47,10 @@ class Packing:
         """(n_contacts, 2) unit tangents t = (-n_y, n_x), the direction of each facet."""
         return np.column_stack([-self.normals[:, 1], self.normals[:, 0]])
 
-    @property
+    @cached_property
     def mean_diameter(self) -> float:
-        """Mean particle diameter, 2 r averaged over the particles, m."""
+        """Mean particle diameter, 2 r averaged over the particles, m (computed once: the
+        crack fronts read it at every tip move)."""
         return float(2.0 * np.mean(self.radii))
 
     #: (k, 2) (particle, dof) pairs whose fixing removes the packing's zero-energy modes
