@@ -9,9 +9,9 @@ Each tip holds its contact, damage D, sub-particle extension a_c and the last tw
 (f)     D += dD, a_c += da_c;
 (g)     a new quasi-static solve gives the next (delta, F).
 
-The two schemes that integrate this are in ``demfat.schemes``; the paper scheme runs compiled
-between tip moves when the solver offers its tips' system (``demfat.compiled_steps``, with
-``demfat.stepping``'s kernels). A contact starts (Sec. 3.2) by recording (delta_0, F_0) at
+The two schemes that integrate this are in ``demfat.schemes``; both run compiled between tip
+moves when the solver offers its tips' system (``demfat.compiled_steps``, with
+``demfat.stepping``'s and ``demfat.consistent_steps``' kernels). A contact starts (Sec. 3.2) by recording (delta_0, F_0) at
 D = 0, imposing D_1, solving and taking p from the two points and a_c1 from Eq. 12
 (``tips.start_contacts``); a partial initial crack (the beam of Sec. 4.2) starts from its
 initial damage (``tips.init_partial``). When D reaches 1 the contact is broken, the crack gains the
@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from demfat import loopstate, schemes, stepping
-from demfat.compiled_steps import (BREAK_TOLERANCE, compiled_steps, step_columns,
-                                   tip_columns)
+from demfat.compiled_steps import (BREAK_TOLERANCE, compiled_consistent_steps,
+                                   compiled_steps, step_columns, tip_columns)
 from demfat.crackfront import CrackFronts, initiate
 from demfat.blocks import Blocks, SpectrumStop
 from demfat.errors import SingularStiffness, SolverFailure
@@ -234,10 +234,12 @@ class _Loop:
         else:
             loopstate.restore(self, *resume)
             history.flushed = False  # the state resumed from is the file's
-        compiled = s.scheme == "paper" and self.blocks is None
+        compiled = None
+        if self.blocks is None:
+            compiled = compiled_steps if s.scheme == "paper" else compiled_consistent_steps
         while True:
             self.checkpoint(history)
-            event = compiled_steps(self, history) if compiled else None
+            event = compiled(self, history) if compiled else None
             if event is None:  # no compiled path for this solver or state: one step here
                 event = self.python_step(history)
             if event == stepping.CONTINUE:

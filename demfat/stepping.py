@@ -4,7 +4,8 @@ A step of either scheme ends the same way, whichever path computed it: ``mark_en
 the tips within round-off of D = 1, ``advance`` is Sec. 3.2 (f)-(g) on the tips' state array
 (``demfat.tips``), ``write_row`` the history row and ``limit`` the stop test. The step-by-step
 loop (``demfat.fatigue``) calls these kernels between its solver queries; ``paper_steps``
-calls them, and ``damage.paper_step`` (Eq. 8, 14, 16), in a compiled loop.
+calls them, and ``damage.paper_step`` (Eq. 8, 14, 16), in a compiled loop, as
+``consistent_steps.consistent_steps`` does for the consistent scheme.
 
 Between two tip moves only the tip contacts change, so the implicit solver's equilibrium of
 the tips is the small capacitance system of its active update (``Solver.tip_system``): a

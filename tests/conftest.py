@@ -134,7 +134,7 @@ class StepByStep:
     def __getattr__(self, name):
         return getattr(self._solver, name)
 
-    def tip_system(self, contacts):
+    def tip_system(self, contacts, as_active=False):
         return None
 
 
@@ -148,6 +148,18 @@ def crack_line(sp, k):
     start = sp.packing.contact_points[sp.tips[k]] - 2 * extent * e
     bonds, _ = crossings(sp.packing, start, e)
     return bonds
+
+
+def asymmetric_plate(sp):
+    """The DENT plate ``sp`` with its right crack one contact shorter (a0 = 12 and 8 mm on
+    the 4 mm lattice): its two tips break at different steps."""
+    import dataclasses
+
+    right = crack_line(sp, 1)
+    damage0 = sp.damage0.copy()
+    damage0[right[2]] = 0.0
+    return dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
+                               a0=np.array([0.012, 0.008]))
 
 
 def rel(a, b):

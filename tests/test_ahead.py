@@ -1,17 +1,20 @@
 """The kernels a first run compiles ahead in a second process (``demfat.ahead``)."""
 
-from demfat import ahead, stepping, tips
+import pytest
+
+from demfat import ahead, compiled_steps, stepping, tips
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.solvers import factor
 from demfat.solvers.implicit import ImplicitSolver
 from demfat.specimen import square_plate
 
 
-def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
-    """A short paper-scheme run with the implicit solver (tip moves included) calls each
+@pytest.mark.parametrize("scheme", ["paper", "consistent"])
+def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch, scheme):
+    """A short run of either scheme with the implicit solver (tip moves included) calls each
     kernel of ``demfat.ahead`` with exactly the types of its example arguments, so the
     second process compiles what the run then loads from the cache, not another signature."""
-    expected = ahead._kernels()
+    expected = ahead._kernels(scheme)
     seen = {}
 
     def recording(module, name):
@@ -28,10 +31,11 @@ def test_kernels_compiled_ahead_have_the_types_of_a_run(monkeypatch):
     before = set(stepping.write_row.signatures)
     recording(tips, "tip_state")
     recording(stepping, "paper_steps")
+    recording(compiled_steps, "consistent_steps")
     recording(factor, "supernodal_transpose_solve_at")
     sp = square_plate(0.1, 0.16, 1.0, 4e-3, 0.012, 1e6, 1e10, 1e10)
     solver = ImplicitSolver.for_specimen(sp)
-    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.02, scheme="paper",
+    settings = FatigueSettings(10e9, 1e-12, 1.25, 1.0, dD_max=0.02, scheme=scheme,
                                step_control="fixed", a_rel_max=0.5)
     outcome = run_fatigue(sp, solver, settings, sp.delta_bar_intact)
     assert len(outcome.crack_paths[0]) >= 2, outcome  # tips moved: restricted solves ran
@@ -90,11 +94,11 @@ def test_the_second_process_imports_this_copy_of_the_package(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     popen = subprocess.Popen
     monkeypatch.setattr(subprocess, "Popen", Recorder)
-    monkeypatch.setattr(ahead, "_marked", lambda: False)
+    monkeypatch.setattr(ahead, "_marked", lambda scheme="paper": False)
     monkeypatch.setattr(ahead, "_process", None)
     ahead.start()
     monkeypatch.setattr(subprocess, "Popen", popen)
-    assert seen["args"][1:] == ["-m", "demfat.ahead"]
+    assert seen["args"][1:] == ["-m", "demfat.ahead", "paper"]
     where = subprocess.run([sys.executable, "-c", "import demfat; print(demfat.__file__)"],
                            cwd=seen.get("cwd"), capture_output=True, text=True, check=True)
     assert where.stdout.strip() == demfat.__file__

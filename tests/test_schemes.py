@@ -4,12 +4,10 @@ The reference is `demfat compare compliance`: the run's crack path broken contac
 with exact solves, each contact crossed at its own constant G (the model's exact fatigue life).
 """
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from conftest import CASES, crack_line, run_cli
+from conftest import CASES, asymmetric_plate, run_cli
 from demfat.compare import compare_compliance
 from demfat.fatigue import FatigueSettings, run_fatigue
 from demfat.results import open_result
@@ -61,12 +59,7 @@ def test_consistent_with_a_steep_paris_law(tmp_path):
 def _asymmetric_plate(plate_factory):
     """Left crack 3 contacts, right crack 2 (d = 4 mm): the tips interact, p and G drift
     inside a contact."""
-    sp = plate_factory(4e-3)
-    right = crack_line(sp, 1)
-    damage0 = sp.damage0.copy()
-    damage0[right[2]] = 0.0
-    return dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
-                               a0=np.array([0.012, 0.008]))
+    return asymmetric_plate(plate_factory(4e-3))
 
 
 def _cycles_to_first_break(sp, scheme, cap, rtol):

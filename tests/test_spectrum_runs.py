@@ -4,7 +4,7 @@ rainflow-counted histories, against the reference-load runs and the LEFM theory.
 import numpy as np
 import pytest
 
-from conftest import CASES, crack_line, history, one_line_error, run_cli
+from conftest import CASES, asymmetric_plate, history, one_line_error, run_cli
 from demfat.case import load_case, parse_case
 from demfat.simulation import run_case
 from demfat.spectrum import Spectrum
@@ -110,17 +110,10 @@ def test_threshold_between_the_blocks(tmp_path):
 def test_one_tip_arrested_the_other_grows(plate_factory, scheme):
     """Asymmetric plate (a0 = 12 and 8 mm), dK_th between the two tips' K: the short crack
     keeps its damage while the long one grows (its contact breaks), in both schemes."""
-    import dataclasses
-
     from demfat.fatigue import FatigueSettings, run_fatigue
     from demfat.solvers.implicit import ImplicitSolver
 
-    sp = plate_factory(4e-3)
-    right = crack_line(sp, 1)
-    damage0 = sp.damage0.copy()
-    damage0[right[2]] = 0.0
-    sp = dataclasses.replace(sp, damage0=damage0, tips=np.array([sp.tips[0], right[2]]),
-                             a0=np.array([0.012, 0.008]))
+    sp = asymmetric_plate(plate_factory(4e-3))
     k_long, k_short = plate_k(0.012, 0.05, 1e6), plate_k(0.008, 0.05, 1e6)
     spectrum = Spectrum.constant(0.0, M, threshold=0.5 * (k_long + k_short))
     rows = []

@@ -47,7 +47,7 @@ class Solver(Protocol):
     def take_sweeps(self) -> int:
         """Iterations spent since the last call (explicit sweeps; 0 for a direct solver)."""
 
-    def tip_system(self, contacts: np.ndarray) -> tuple | None:
+    def tip_system(self, contacts: np.ndarray, as_active: bool = False) -> tuple | None:
         """The small linear system of the given contacts alone, for a compiled loop that
         changes only them (see ``ImplicitSolver.tip_system``); None where not offered."""
 

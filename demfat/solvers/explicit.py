@@ -177,7 +177,7 @@ class ExplicitSolver:
         self._dirty = bool(dirty)
         self.last_ratio = float(state["last_ratio"][0])
 
-    def tip_system(self, contacts):
+    def tip_system(self, contacts, as_active=False):
         """Not offered: every change goes through a relaxation of the whole lattice."""
         return None
 

@@ -144,11 +144,13 @@ class ImplicitSolver:
     def stats(self):
         return {}
 
-    def tip_system(self, contacts):
+    def tip_system(self, contacts, as_active=False):
         """The update of ``contacts`` (the crack tips) on the base as plain arrays, for a
-        compiled loop that changes only them (``tip_arrays``); None if other contacts have
-        changed since the last commit."""
-        return tip_arrays(self, np.asarray(contacts, np.int64))
+        compiled loop that changes only them (``tip_arrays``; ``as_active``: in the active
+        set's order, ``active_arrays``); None if other contacts have changed since the last
+        commit."""
+        contacts = np.asarray(contacts, np.int64)
+        return active_arrays(self, contacts) if as_active else tip_arrays(self, contacts)
 
     def contact_displacements(self, contacts):
         if not (isinstance(contacts, np.ndarray) and contacts.dtype == np.int64):
@@ -205,6 +207,24 @@ def tip_arrays(solver, contacts):
         solver._state_changed()
     active.state(solver._d)
     return active.ga, active.ya, active.gza, solver._base.gxb, solver._base.damage[contacts]
+
+
+def active_arrays(solver, contacts):
+    """(order, G_a, y_a, g^T K_b^-1 U_a, g^T x_b, D_b of the contacts) of the tips
+    ``contacts`` as the active set holds them, tip order[j] at its position j (``tip_arrays``
+    without reordering it: the capacitance system the step-by-step path solves, bit for
+    bit). None unless the active contacts are the tips, all of them, and no tip contact is a
+    bond the free-body pins rest on (a change of its damage searches again)."""
+    active = solver._active
+    at = {c: t for t, c in enumerate(contacts.tolist())}
+    if len(active.contacts) != len(at) or set(active.contacts) != set(at):
+        return None
+    if solver._bodies.pin_bonds[contacts].any():
+        return None
+    active.state(solver._d)
+    order = np.array([at[c] for c in active.contacts], np.int64)
+    return (order, active.ga, active.ya, active.gza, solver._base.gxb,
+            solver._base.damage[contacts])
 
 
 def _break_energies(solver, contacts):
