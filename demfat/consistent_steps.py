@@ -16,7 +16,7 @@ import numpy as np
 
 from demfat._jit import INLINE, JIT, njit
 from demfat.contact import tip_state
-from demfat.damage import consistent_increment
+from demfat.damage import consistent_increment, force_release, released_energy
 from demfat.linalg import active_update
 from demfat.stepping import A_REL_MAX, CONTINUE, advance, limit, write_row
 
@@ -42,13 +42,13 @@ def _measure(ga, ya, order, damage, d_base, kn, ks):
 
 @njit(**INLINE)
 def _secants(state, force, delta, k0, da_c, w, d_new, p_use, g_use, min_dd, p_new, g_new):
-    """``schemes.secants`` from the state before the step (``state`` rows 2, 3) to (F, delta,
-    k0) after it, into ``p_new``, ``g_new`` (J/m^2); a tip whose damage grew by less than
-    ``min_dd`` keeps the values it used (``Consistent.step``)."""
+    """``schemes.secants`` (Sec. 3.2 a-c) from the state before the step (``state`` rows 2,
+    3) to (F, delta, k0) after it, into ``p_new``, ``g_new`` (J/m^2); a tip whose damage grew
+    by less than ``min_dd`` keeps the values it used (``Consistent.step``)."""
     for t in range(len(p_new)):
         f0, d0 = state[3, t], state[2, t]
-        p_new[t] = -k0[t] * (delta[t] - d0) / (force[t] - f0)
-        g_new[t] = 0.5 * np.abs(d0 * force[t] - delta[t] * f0) / (w * da_c[t])
+        p_new[t] = force_release(k0[t], d0, f0, delta[t], force[t])
+        g_new[t] = released_energy(d0, f0, delta[t], force[t]) / (w * da_c[t])
         if d_new[t] - state[7, t] < min_dd:
             p_new[t], g_new[t] = p_use[t], g_use[t]
 

@@ -26,15 +26,18 @@ def pytest_sessionstart(session):
     an installed copy): numba keys its cache by the source file, so a process importing
     another copy would compile every kernel again. Where numba's cache lacks the relaxation
     kernels, a second process (tests/warm_kernels.py) compiles them while the tests run on
-    the first core."""
+    the first core; where it lacks the consistent scheme's compiled steps, which the tests
+    run in process, demfat's own second process compiles them (``ahead.start``: the first
+    such run waits for it, as a first ``demfat run`` does)."""
     global _warming
     import demfat
-    from demfat import relaxation
+    from demfat import ahead, relaxation
     from demfat.ahead import cached
 
     package_root = Path(demfat.__file__).resolve().parents[1]
     os.environ["PYTHONPATH"] = os.pathsep.join(
         [str(package_root)] + [p for p in [os.environ.get("PYTHONPATH")] if p])
+    ahead.start("consistent")
     if all(cached(getattr(relaxation, name)) for name in dir(relaxation)
            if name.startswith("relax_")):
         return
