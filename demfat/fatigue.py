@@ -10,15 +10,15 @@ Each tip holds its contact, damage D, sub-particle extension a_c and the last tw
 (g)     a new quasi-static solve gives the next (delta, F).
 
 The two schemes that integrate this are in ``demfat.schemes``; both run compiled between tip
-moves when the solver offers its tips' system (``demfat.compiled_steps``, with
-``demfat.stepping``'s and ``demfat.consistent_steps``' kernels). A contact starts (Sec. 3.2) by recording (delta_0, F_0) at
-D = 0, imposing D_1, solving and taking p from the two points and a_c1 from Eq. 12
-(``tips.start_contacts``); a partial initial crack (the beam of Sec. 4.2) starts from its
-initial damage (``tips.init_partial``). When D reaches 1 the contact is broken, the crack gains the
-contact's extension length l_c (its facet projected on the crack direction; d on the square
-lattice), and the next tip is the intact contact of largest tensile normal force within 4
-mean diameters of the old tip (``demfat.tipsearch``). The crack length of a tip is
-a = a0 + (l_c of the contacts broken) + a_c.
+moves when the solver offers its tips' system (``demfat.compiled_steps``, with the kernels of
+``demfat.stepping`` and ``demfat.consistent_steps``). A contact starts (Sec. 3.2) by recording
+(delta_0, F_0) at D = 0, imposing D_1, solving and taking p from the two points and a_c1 from
+Eq. 12 (``tips.start_contacts``); a partial initial crack (the beam of Sec. 4.2) starts from
+its initial damage (``tips.init_partial``). When D reaches 1 the contact is broken, the crack
+gains the contact's extension length l_c (its facet projected on the crack direction; d on the
+square lattice), and the next tip is the intact contact of largest tensile normal force within
+4 mean diameters of the old tip (``demfat.tipsearch``). The crack length of a tip is a = a0 +
+(l_c of the contacts broken) + a_c.
 
 Under a loading spectrum (``FatigueSettings.spectrum``, docs/spectra.md) each step runs in one
 block (``demfat.blocks``): C times the block's rate factor, the step ending at the block's
