@@ -83,7 +83,7 @@ def test_compiled_consistent_steps_equal_step_by_step(plate_factory, layout, con
     capacitance system; the steps the compiled loop hands back (a trial landing on D = 1, a
     tip move, the first step after a move) run step by step in both. On a square plate
     whose tips break at different steps, and on a random plate with an inclined crack (two
-    tips in mixed mode, own secants)."""
+    tips in mixed mode that turn)."""
     if layout == "inclined":
         sp = _inclined_random_plate()
     else:
