@@ -23,6 +23,15 @@ def tip_columns(h):
     return tuple(h[k] for k in ("tip_a", "tip_D", "tip_a_c", "tip_p", "tip_G"))
 
 
+def _row_limit(loop, history):
+    """The row a compiled call stops before: back here every 2000 steps for progress and
+    Ctrl-C, at the buffer's end, and at the step count a test stops after."""
+    stop = min(history.size, history.n + 2000)
+    if loop.stop_after is not None:
+        stop = min(stop, history.n + max(loop.stop_after - loop.t.steps, 1))
+    return stop
+
+
 def compiled_steps(loop, history):
     """Paper-scheme steps of the fatigue loop ``loop`` (``fatigue._Loop``) in
     ``stepping.paper_steps`` until an event; None when the solver offers no tip system in
@@ -40,9 +49,7 @@ def compiled_steps(loop, history):
     ahead.wait()  # on a first run, these kernels compiled in a second process
     event = stepping.CONTINUE
     while event == stepping.CONTINUE and history.n < history.size:
-        stop = min(history.size, history.n + 2000)  # back here for progress and Ctrl-C
-        if loop.stop_after is not None:
-            stop = min(stop, history.n + max(loop.stop_after - t.steps, 1))
+        stop = _row_limit(loop, history)
         event, count = stepping.paper_steps(
             t.state, t.counters, t.tips, t.ell, t.base, ga, ya, gza, gxb, d_base, kn, ks,
             params, step_columns(h), tip_columns(h), h["tip_contact"], history.n, stop,
@@ -84,9 +91,7 @@ def compiled_consistent_steps(loop, history):
     ahead.wait()  # on a first run, these kernels compiled in a second process
     event, written = stepping.CONTINUE, 0
     while event == stepping.CONTINUE and history.n < history.size:
-        stop = min(history.size, history.n + 2000)  # back here for progress and Ctrl-C
-        if loop.stop_after is not None:
-            stop = min(stop, history.n + max(loop.stop_after - t.steps, 1))
+        stop = _row_limit(loop, history)
         event, count = consistent_steps(
             t.state, t.counters, t.tips, t.ell, t.base, *system, kn, ks, params, t.fresh,
             secant, dn_next, step_columns(h), tip_columns(h), h["tip_contact"], history.n,

@@ -15,29 +15,13 @@ fracture), a dN the scheme rejects and a singular update.
 import numpy as np
 
 from demfat._jit import INLINE, JIT, njit
-from demfat.contact import tip_state
 from demfat.damage import consistent_increment, force_release, released_energy
-from demfat.linalg import active_update
-from demfat.stepping import A_REL_MAX, CONTINUE, advance, limit, write_row
+from demfat.stepping import A_REL_MAX, CONTINUE, advance, limit, measure_tips, write_row
 
 #: Return code: the next step is left to the step-by-step path (module docstring).
 STEP_BY_STEP = 100
 #: Trials of one step at most, as ``Consistent.step``.
 ATTEMPTS = 12
-
-
-@njit(**INLINE)
-def _measure(ga, ya, order, damage, d_base, kn, ks):
-    """(w, z, det, F, delta, k0) of the tips at ``damage``: their capacitance system solved
-    (in the active set's order: tip ``order[j]`` at position j) and Eq. 1-7 on its
-    (delta_n, delta_s)."""
-    w, z, det = active_update(ga, ya, order, damage, d_base, kn, ks)
-    k = len(order)
-    dn_tip, ds_tip = np.empty(k), np.empty(k)
-    for j in range(k):
-        dn_tip[order[j]], ds_tip[order[j]] = z[2 * j], z[2 * j + 1]
-    force, delta, k0 = tip_state(dn_tip, ds_tip, kn, ks, damage)
-    return w, z, det, force, delta, k0
 
 
 @njit(**INLINE)
@@ -112,7 +96,7 @@ def consistent_steps(state, counters, tips, length, base, order, ga, ya, gza, gx
             for t in range(k):
                 if lands[t] or d_new[t] >= 1.0:
                     return STEP_BY_STEP, i - row0
-            wz, z, det, force, delta, k0 = _measure(ga, ya, order, d_new, d_base, kn, ks)
+            wz, z, det, force, delta, k0 = measure_tips(ga, ya, order, d_new, d_base, kn, ks)
             if not det > det_min:
                 return STEP_BY_STEP, i - row0
             _secants(state, force, delta, k0, da_c, w_th, d_new, p_use, g_use, min_dd, p_new,

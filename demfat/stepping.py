@@ -41,6 +41,20 @@ def mark_ends(d_new, break_tol):
 
 
 @njit(**INLINE)
+def measure_tips(ga, ya, order, damage, d_base, kn, ks):
+    """(w, z, det, F, delta, k0) of the tips at ``damage``: their capacitance system solved
+    (``active_update``; tip ``order[j]`` at position j of the system) and Eq. 1-7 on its
+    (delta_n, delta_s), gathered per tip into contiguous arrays for ``tip_state``."""
+    w, z, det = active_update(ga, ya, order, damage, d_base, kn, ks)
+    k = len(order)
+    dn_tip, ds_tip = np.empty(k), np.empty(k)
+    for j in range(k):
+        dn_tip[order[j]], ds_tip[order[j]] = z[2 * j], z[2 * j + 1]
+    force, delta, k0 = tip_state(dn_tip, ds_tip, kn, ks, damage)
+    return w, z, det, force, delta, k0
+
+
+@njit(**INLINE)
 def advance(state, counters, length, d_new, da_c, p, g, dn, force, delta, k0, ends):
     """Sec. 3.2 (f)-(g) in place: the new (delta, F, k0) of the solve after the step becomes
     the current state, a_c += da_c (a_c = l_c on a broken contact), D = d_new, and the step's
@@ -113,8 +127,6 @@ def paper_steps(state, counters, tips, length, base, ga, ya, gza, gxb, d_base, k
     k = len(tips)
     ids = np.empty(k, np.int64)
     stale = np.empty(k, np.bool_)
-    dn_tip = np.empty(k)  # (delta_n, delta_s) of the tips, contiguous for ``tip_state``
-    ds_tip = np.empty(k)
     for t in range(k):
         ids[t] = t
     i = row0
@@ -130,12 +142,9 @@ def paper_steps(state, counters, tips, length, base, ga, ya, gza, gxb, d_base, k
                 state[9, t], state[10, t] = p[t], g[t]
             return UNSTABLE, i - row0
         ends, any_end = mark_ends(d_new, break_tol)
-        wz, z, det = active_update(ga, ya, ids, d_new, d_base, kn, ks)
+        wz, z, det, force, delta, k0 = measure_tips(ga, ya, ids, d_new, d_base, kn, ks)
         if not det > det_min:
             return SINGULAR, i - row0
-        for t in range(k):
-            dn_tip[t], ds_tip[t] = z[2 * t], z[2 * t + 1]
-        force, delta, k0 = tip_state(dn_tip, ds_tip, kn, ks, d_new)
         advance(state, counters, length, d_new, da_c, p, g, dn, force, delta, k0, ends)
         dbar = gxb
         for j in range(len(gza)):
